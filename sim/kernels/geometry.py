@@ -1,0 +1,88 @@
+"""Signed distances of the colliders: container planes, axis-aligned boxes, and a plate union."""
+
+import math
+
+from numba import prange
+
+from sim._jit import njit
+
+
+@njit(inline="always")
+def box_sdf(qx, qy, qz, cx, cy, cz, bx, by, bz):
+    """Signed distance [m] and outward unit normal of a box at point q.
+
+    The box has centre c and half extents b (all in the same frame as q). Inside the box the
+    distance is negative and the normal points to the nearest face.
+
+    Returns:
+        (phi, nx, ny, nz).
+    """
+    dx = qx - cx
+    dy = qy - cy
+    dz = qz - cz
+    sx = 1.0 if dx >= 0.0 else -1.0
+    sy = 1.0 if dy >= 0.0 else -1.0
+    sz = 1.0 if dz >= 0.0 else -1.0
+    ex = abs(dx) - bx
+    ey = abs(dy) - by
+    ez = abs(dz) - bz
+    if ex > 0.0 or ey > 0.0 or ez > 0.0:
+        ox = max(ex, 0.0)
+        oy = max(ey, 0.0)
+        oz = max(ez, 0.0)
+        d = math.sqrt(ox * ox + oy * oy + oz * oz)
+        return d, sx * ox / d, sy * oy / d, sz * oz / d
+    if ex >= ey and ex >= ez:
+        return ex, sx, 0.0, 0.0
+    if ey >= ez:
+        return ey, 0.0, sy, 0.0
+    return ez, 0.0, 0.0, sz
+
+
+@njit(inline="always")
+def boxes_sdf(qx, qy, qz, boxes):
+    """Signed distance [m] and normal of the union of boxes ``boxes`` (B, 6) = centre, half extents.
+
+    Returns ``(inf, 0, 0, 1)`` when there are no boxes.
+    """
+    best = math.inf
+    bnx = 0.0
+    bny = 0.0
+    bnz = 1.0
+    for b in range(boxes.shape[0]):
+        phi, nx, ny, nz = box_sdf(
+            qx, qy, qz, boxes[b, 0], boxes[b, 1], boxes[b, 2], boxes[b, 3], boxes[b, 4], boxes[b, 5]
+        )
+        if phi < best:
+            best = phi
+            bnx = nx
+            bny = ny
+            bnz = nz
+    return best, bnx, bny, bnz
+
+
+@njit(inline="always")
+def rigid_sdf(px, py, pz, boxes, rot, trans):
+    """Signed distance [m] and world normal of a box union posed by rotation ``rot`` and ``trans``.
+
+    ``boxes`` are given in the body frame; world point p maps to body point q = rot^T (p - trans).
+    """
+    rx = px - trans[0]
+    ry = py - trans[1]
+    rz = pz - trans[2]
+    qx = rot[0, 0] * rx + rot[1, 0] * ry + rot[2, 0] * rz
+    qy = rot[0, 1] * rx + rot[1, 1] * ry + rot[2, 1] * rz
+    qz = rot[0, 2] * rx + rot[1, 2] * ry + rot[2, 2] * rz
+    phi, nx, ny, nz = boxes_sdf(qx, qy, qz, boxes)
+    wx = rot[0, 0] * nx + rot[0, 1] * ny + rot[0, 2] * nz
+    wy = rot[1, 0] * nx + rot[1, 1] * ny + rot[1, 2] * nz
+    wz = rot[2, 0] * nx + rot[2, 1] * ny + rot[2, 2] * nz
+    return phi, wx, wy, wz
+
+
+@njit(parallel=True)
+def rigid_sdf_points(x, n, boxes, rot, trans, out):
+    """Signed distance [m] of the first ``n`` points ``x`` (>= n, 3) to a posed box union -> ``out``."""
+    for i in prange(n):
+        phi, _, _, _ = rigid_sdf(x[i, 0], x[i, 1], x[i, 2], boxes, rot, trans)
+        out[i] = phi

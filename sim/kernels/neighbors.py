@@ -1,0 +1,147 @@
+"""Uniform-grid neighbour search with a counting sort, for particles of different radii."""
+
+import numpy as np
+from numba import prange
+
+from sim._jit import njit, pnjit
+
+
+@njit(inline="always")
+def cell_coords(p0, p1, p2, origin, inv_h, dims):
+    """Integer cell coordinates of point (p0, p1, p2), clamped into the grid."""
+    i = int(np.floor((p0 - origin[0]) * inv_h))
+    j = int(np.floor((p1 - origin[1]) * inv_h))
+    k = int(np.floor((p2 - origin[2]) * inv_h))
+    i = min(max(i, 0), dims[0] - 1)
+    j = min(max(j, 0), dims[1] - 1)
+    k = min(max(k, 0), dims[2] - 1)
+    return i, j, k
+
+
+@pnjit()
+def assign_cells(x, n, origin, inv_h, dims, cell):
+    """Write the flat cell index of each of the first ``n`` points.
+
+    Args:
+        x: positions [m], (>= n, 3).
+        n: number of points.
+        origin: grid corner [m], (3,).
+        inv_h: 1 / cell size [1/m].
+        dims: cells per axis, (3,) int64.
+        cell: output flat cell index, (>= n,) int64.
+    """
+    for p in prange(n):
+        i, j, k = cell_coords(x[p, 0], x[p, 1], x[p, 2], origin, inv_h, dims)
+        cell[p] = (i * dims[1] + j) * dims[2] + k
+
+
+@njit()
+def counting_sort(cell, n, n_cells, start, order):
+    """Sort point indices by cell (stable, deterministic, O(n + n_cells)).
+
+    Args:
+        cell: flat cell index per point, (>= n,) int64.
+        n: number of points.
+        n_cells: number of cells.
+        start: output, (n_cells + 1,) int64; points of cell c are ``order[start[c]:start[c+1]]``.
+        order: output point indices sorted by cell, (>= n,) int64.
+    """
+    start[: n_cells + 1] = 0
+    for p in range(n):
+        start[cell[p] + 1] += 1
+    for c in range(n_cells):
+        start[c + 1] += start[c]
+    # now start[c + 1] is the end of cell c; fill each cell from its end, walking points backwards
+    for p in range(n - 1, -1, -1):
+        c = cell[p] + 1
+        start[c] -= 1
+        order[start[c]] = p
+    # now start[c + 1] is the beginning of cell c: shift left by one
+    for c in range(n_cells):
+        start[c] = start[c + 1]
+    start[n_cells] = n
+
+
+@pnjit()
+def build_neighbor_lists(x, radius, n, origin, inv_h, dims, start, order, margin, nbr, count):
+    """List, for every point, the other points closer than the sum of radii plus ``margin``.
+
+    Gather form: each point writes only its own row. Rows list neighbours in ascending cell and
+    index order, so the result is deterministic.
+
+    Args:
+        x: positions [m], (>= n, 3).
+        radius: radii [m], (>= n,).
+        n: number of points.
+        origin, inv_h, dims: the grid (see :func:`assign_cells`); cell size >= 2 max(radius) + margin.
+        start, order: output of :func:`counting_sort`.
+        margin: extra distance beyond contact [m].
+        nbr: output neighbour indices, (>= n, K) int32; only the first ``min(count, K)`` are valid.
+        count: output true neighbour count per point, (>= n,) int64 (may exceed K: overflow).
+    """
+    cap = nbr.shape[1]
+    for p in prange(n):
+        ci, cj, ck = cell_coords(x[p, 0], x[p, 1], x[p, 2], origin, inv_h, dims)
+        c = 0
+        for i in range(max(ci - 1, 0), min(ci + 2, dims[0])):
+            for j in range(max(cj - 1, 0), min(cj + 2, dims[1])):
+                base = (i * dims[1] + j) * dims[2]
+                for cell_id in range(base + max(ck - 1, 0), base + min(ck + 2, dims[2])):
+                    for s in range(start[cell_id], start[cell_id + 1]):
+                        q = order[s]
+                        if q == p:
+                            continue
+                        dx = x[q, 0] - x[p, 0]
+                        dy = x[q, 1] - x[p, 1]
+                        dz = x[q, 2] - x[p, 2]
+                        reach = radius[p] + radius[q] + margin
+                        if dx * dx + dy * dy + dz * dz < reach * reach:
+                            if c < cap:
+                                nbr[p, c] = q
+                            c += 1
+        count[p] = c
+
+
+@njit(inline="always")
+def _gather3(arr, order, n, tmp3):
+    for p in range(n):
+        q = order[p]
+        tmp3[p, 0] = arr[q, 0]
+        tmp3[p, 1] = arr[q, 1]
+        tmp3[p, 2] = arr[q, 2]
+    arr[:n] = tmp3[:n]
+
+
+@njit(inline="always")
+def _gather1(arr, order, n, tmp1):
+    for p in range(n):
+        tmp1[p] = arr[order[p]]
+    for p in range(n):
+        arr[p] = tmp1[p]
+
+
+@njit()
+def permute_particles(order, n, tmp3, tmp1, x, x_prev, x_pred, v, mass, inv_mass, radius, flags, level,
+                      cooldown):  # fmt: skip
+    """Reorder the first ``n`` rows of every particle array so that row p takes row ``order[p]``.
+
+    Used to keep particles sorted by grid cell, so neighbours sit close together in memory.
+    ``tmp3`` (>= n, 3) and ``tmp1`` (>= n,) float64 are scratch; the integer fields pass through
+    ``tmp1`` exactly (int32 and int8 values are exact in float64).
+    """
+    _gather3(x, order, n, tmp3)
+    _gather3(x_prev, order, n, tmp3)
+    _gather3(x_pred, order, n, tmp3)
+    _gather3(v, order, n, tmp3)
+    _gather1(mass, order, n, tmp1)
+    _gather1(inv_mass, order, n, tmp1)
+    _gather1(radius, order, n, tmp1)
+    _gather1(cooldown, order, n, tmp1)
+    for p in range(n):
+        tmp1[p] = flags[order[p]]
+    for p in range(n):
+        flags[p] = np.int32(tmp1[p])
+    for p in range(n):
+        tmp1[p] = level[order[p]]
+    for p in range(n):
+        level[p] = np.int8(tmp1[p])

@@ -1,0 +1,316 @@
+"""Position-based dynamics substep kernels: predict, Jacobi contact/friction solve, velocity update.
+
+Every solve kernel is in gather form: particle ``i`` reads its neighbours and writes only its
+own correction, so the ``prange`` loops are race-free and results do not depend on the number of
+threads. Friction is Macklin et al. (2014) position-based Coulomb friction with the slip measured
+over the whole substep (from the start-of-substep positions), bounded by mu times the penetration.
+"""
+
+import math
+
+from numba import prange
+
+from sim._jit import njit, pnjit
+from sim.kernels.geometry import boxes_sdf, rigid_sdf
+
+
+@pnjit()
+def predict(x, v, n, dt, gravity, damping, x_prev, x_pred):
+    """Apply gravity and damping to ``v``, store ``x_prev = x`` and ``x_pred = x + dt v``.
+
+    Args:
+        x: positions [m], (>= n, 3). v: velocities [m/s], (>= n, 3), updated in place.
+        n: number of live particles. dt: substep [s]. gravity: acceleration [m/s^2], (3,).
+        damping: linear damping rate [1/s].
+        x_prev, x_pred: outputs [m], (>= n, 3).
+    """
+    keep = 1.0 / (1.0 + damping * dt)
+    for i in prange(n):
+        for a in range(3):
+            v[i, a] = (v[i, a] + gravity[a] * dt) * keep
+            x_prev[i, a] = x[i, a]
+            x_pred[i, a] = x[i, a] + dt * v[i, a]
+
+
+@njit(inline="always")
+def _friction(sx, sy, sz, nx, ny, nz, normal_sum, friction_sum, mu_s, mu_k):
+    """Coulomb friction displacement for a contact, bounded by its accumulated normal correction.
+
+    ``s`` is the slip over the substep (measured from the start-of-substep positions) and n the
+    contact normal; ``normal_sum`` is the normal correction the contact has produced so far this
+    substep and ``friction_sum`` the friction it has already applied. While the tangential slip
+    would stay below mu_s times the normal correction, the contact sticks and the whole slip is
+    removed; otherwise it slides and the total friction is capped at mu_k times the normal
+    correction (the position-level form of the accumulated-impulse clamp).
+
+    Returns:
+        (fx, fy, fz, applied): the correction (before the inverse-mass share) and its length.
+    """
+    sn = sx * nx + sy * ny + sz * nz
+    tx = sx - sn * nx
+    ty = sy - sn * ny
+    tz = sz - sn * nz
+    tl = math.sqrt(tx * tx + ty * ty + tz * tz)
+    if tl <= 0.0:
+        return 0.0, 0.0, 0.0, 0.0
+    if tl + friction_sum <= mu_s * normal_sum:
+        applied = tl
+    else:
+        applied = min(tl, max(mu_k * normal_sum - friction_sum, 0.0))
+    k = applied / tl
+    return -k * tx, -k * ty, -k * tz, applied
+
+
+@njit(inline="always")
+def _particle_correction(i, pos, ref, radius, inv_mass, nbr, count, friction, mu_s, mu_k, omega, first,
+                         pair_n, pair_t):  # fmt: skip
+    """Averaged, relaxed correction of particle ``i`` from its particle contacts (Jacobi).
+
+    Constraints are evaluated at ``pos``; friction slips are measured from ``ref``. A contact
+    counts once in the average, normal and friction together. ``pair_n`` / ``pair_t`` hold, per
+    neighbour-list slot, the normal correction and the friction applied so far this substep.
+    """
+    px = pos[i, 0]
+    py = pos[i, 1]
+    pz = pos[i, 2]
+    ri = radius[i]
+    wi = inv_mass[i]
+    six = px - ref[i, 0]
+    siy = py - ref[i, 1]
+    siz = pz - ref[i, 2]
+    cx = 0.0
+    cy = 0.0
+    cz = 0.0
+    nc = 0
+    k = min(count[i], nbr.shape[1])
+    if friction and first:
+        for a in range(k):
+            pair_n[i, a] = 0.0
+            pair_t[i, a] = 0.0
+    for a in range(k):
+        j = nbr[i, a]
+        dx = px - pos[j, 0]
+        dy = py - pos[j, 1]
+        dz = pz - pos[j, 2]
+        d2 = dx * dx + dy * dy + dz * dz
+        rr = ri + radius[j]
+        if d2 >= rr * rr:
+            continue
+        if d2 > 0.0:
+            dist = math.sqrt(d2)
+            nx = dx / dist
+            ny = dy / dist
+            nz = dz / dist
+        else:  # coincident centres: separate along z, the lower index going down
+            dist = 0.0
+            nx = 0.0
+            ny = 0.0
+            nz = 1.0 if i > j else -1.0
+        depth = rr - dist
+        share = wi / (wi + inv_mass[j])
+        cx += share * depth * nx
+        cy += share * depth * ny
+        cz += share * depth * nz
+        if friction:
+            pair_n[i, a] += depth
+            fx, fy, fz, applied = _friction(
+                six - (pos[j, 0] - ref[j, 0]),
+                siy - (pos[j, 1] - ref[j, 1]),
+                siz - (pos[j, 2] - ref[j, 2]),
+                nx, ny, nz, pair_n[i, a], pair_t[i, a], mu_s, mu_k,
+            )  # fmt: skip
+            pair_t[i, a] += applied
+            cx += share * fx
+            cy += share * fy
+            cz += share * fz
+        nc += 1
+    if nc == 0:
+        return 0.0, 0.0, 0.0
+    s = omega / nc
+    return s * cx, s * cy, s * cz
+
+
+@njit(inline="always")
+def _collide_point(i, px, py, pz, ri, ref, friction, first,
+                   lo, hi, wall_mu_s, wall_mu_k, obstacles,
+                   has_bucket, bucket_boxes, b_rot, b_trans, m_rot, m_trans, bucket_mu_s, bucket_mu_k,
+                   wall_n, wall_t):  # fmt: skip
+    """Resolve particle ``i`` at (px, py, pz) against the bucket, the obstacles, floor and walls.
+
+    Colliders are immovable, so each contact is applied in full (not averaged with the particle
+    contacts), in sequence; the container comes last and so always wins. With ``friction`` the
+    slip is measured from ``ref[i]`` (relative to the bucket's motion for the bucket) and
+    ``wall_n`` / ``wall_t`` accumulate per collider slot (0-4 floor and walls x-, x+, y-, y+, z-;
+    5 obstacles; 6 bucket). Returns the new position.
+    """
+    if friction and first:
+        for a in range(7):
+            wall_n[i, a] = 0.0
+            wall_t[i, a] = 0.0
+    for slot in range(6, -1, -1):
+        if slot == 6:
+            if not has_bucket:
+                continue
+            phi, nx, ny, nz = rigid_sdf(px, py, pz, bucket_boxes, b_rot, b_trans)
+            mu_s = bucket_mu_s
+            mu_k = bucket_mu_k
+        elif slot == 5:
+            if obstacles.shape[0] == 0:
+                continue
+            phi, nx, ny, nz = boxes_sdf(px, py, pz, obstacles)
+            mu_s = wall_mu_s
+            mu_k = wall_mu_k
+        else:
+            axis = slot // 2
+            q = px if axis == 0 else (py if axis == 1 else pz)
+            if slot % 2 == 0:
+                phi = q - lo[axis]
+                sign = 1.0
+            else:
+                phi = hi[axis] - q
+                sign = -1.0
+            nx = sign if axis == 0 else 0.0
+            ny = sign if axis == 1 else 0.0
+            nz = sign if axis == 2 else 0.0
+            mu_s = wall_mu_s
+            mu_k = wall_mu_k
+        if phi >= ri:
+            continue
+        depth = ri - phi
+        ux = depth * nx
+        uy = depth * ny
+        uz = depth * nz
+        if friction:
+            sx = px - ref[i, 0]
+            sy = py - ref[i, 1]
+            sz = pz - ref[i, 2]
+            if slot == 6:  # slip relative to the bucket's own motion at the start position
+                rx = ref[i, 0]
+                ry = ref[i, 1]
+                rz = ref[i, 2]
+                sx -= m_rot[0, 0] * rx + m_rot[0, 1] * ry + m_rot[0, 2] * rz + m_trans[0] - rx
+                sy -= m_rot[1, 0] * rx + m_rot[1, 1] * ry + m_rot[1, 2] * rz + m_trans[1] - ry
+                sz -= m_rot[2, 0] * rx + m_rot[2, 1] * ry + m_rot[2, 2] * rz + m_trans[2] - rz
+            wall_n[i, slot] += depth
+            fx, fy, fz, applied = _friction(sx, sy, sz, nx, ny, nz, wall_n[i, slot], wall_t[i, slot], mu_s, mu_k)
+            wall_t[i, slot] += applied
+            ux += fx
+            uy += fy
+            uz += fz
+        px += ux
+        py += uy
+        pz += uz
+    return px, py, pz
+
+
+@pnjit()
+def jacobi_pass(src, ref, n, radius, inv_mass, nbr, count, friction, mu_s, mu_k, omega, first,
+                pair_n, pair_t, lo, hi, wall_mu_s, wall_mu_k, obstacles,
+                has_bucket, bucket_boxes, b_rot, b_trans, m_rot, m_trans, bucket_mu_s, bucket_mu_k,
+                wall_n, wall_t, stabilize, shifted, dst):  # fmt: skip
+    """One Jacobi iteration: particle contacts (averaged), then colliders (in full), ``src -> dst``.
+
+    Gather form: particle ``i`` reads ``src`` of its neighbours and writes only ``dst[i]`` (and
+    its own accumulator rows), so the loop is race-free and thread-count independent.
+
+    Args:
+        src: positions the constraints are evaluated at [m], (>= n, 3).
+        ref: start-of-substep positions, friction slips are measured from them [m], (>= n, 3).
+        n: number of live particles. radius [m], inv_mass [1/kg]: (>= n,).
+        nbr, count: neighbour lists from ``build_neighbor_lists``.
+        friction: apply friction (False in pre-stabilization). mu_s, mu_k: particle friction.
+        omega: relaxation factor. first: first friction pass of the substep (reset accumulators).
+        pair_n, pair_t: per neighbour slot accumulators [m], (>= n, K).
+        lo, hi: container corners [m], (3,); floor z = lo[2], walls at lo/hi in x and y.
+        wall_mu_s, wall_mu_k: friction against floor, walls and obstacles.
+        obstacles: static axis-aligned boxes (B, 6) = centre, half extents [m].
+        has_bucket, bucket_boxes: bucket plates in the body frame (P, 6) [m].
+        b_rot, b_trans: bucket pose used for the constraint, (3, 3) and (3,).
+        m_rot, m_trans: rigid motion of the bucket over the substep, y -> m_rot y + m_trans.
+        bucket_mu_s, bucket_mu_k: friction against the bucket.
+        wall_n, wall_t: per collider slot accumulators [m], (>= n, 7).
+        stabilize: also add each particle's displacement to ``shifted`` (pre-stabilization).
+        shifted: see ``stabilize`` [m], (>= n, 3).
+        dst: output positions [m], (>= n, 3); must not alias ``src``.
+    """
+    for i in prange(n):
+        cx, cy, cz = _particle_correction(i, src, ref, radius, inv_mass, nbr, count, friction, mu_s, mu_k,
+                                          omega, first, pair_n, pair_t)  # fmt: skip
+        px, py, pz = _collide_point(
+            i, src[i, 0] + cx, src[i, 1] + cy, src[i, 2] + cz, radius[i], ref, friction, first,
+            lo, hi, wall_mu_s, wall_mu_k, obstacles, has_bucket, bucket_boxes, b_rot, b_trans,
+            m_rot, m_trans, bucket_mu_s, bucket_mu_k, wall_n, wall_t,
+        )  # fmt: skip
+        if stabilize:
+            shifted[i, 0] += px - src[i, 0]
+            shifted[i, 1] += py - src[i, 1]
+            shifted[i, 2] += pz - src[i, 2]
+        dst[i, 0] = px
+        dst[i, 1] = py
+        dst[i, 2] = pz
+
+
+@pnjit()
+def project_colliders(pos, n, radius, lo, hi, obstacles, has_bucket, bucket_boxes, b_rot, b_trans,
+                      wall_n, wall_t):  # fmt: skip
+    """Hard push-out (no friction) of every particle from the bucket, obstacles and container."""
+    for i in prange(n):
+        px, py, pz = _collide_point(
+            i, pos[i, 0], pos[i, 1], pos[i, 2], radius[i], pos, False, False, lo, hi, 0.0, 0.0, obstacles,
+            has_bucket, bucket_boxes, b_rot, b_trans, b_rot, b_trans, 0.0, 0.0, wall_n, wall_t,
+        )  # fmt: skip
+        pos[i, 0] = px
+        pos[i, 1] = py
+        pos[i, 2] = pz
+
+
+@pnjit()
+def update_velocities(x_pred, x_prev, n, dt, max_speed, sleep_speed, v, x):
+    """Set ``v = (x_pred - x_prev) / dt`` (speed clamped to ``max_speed``) and ``x = x_pred``.
+
+    A particle slower than ``sleep_speed`` is put to rest at its start position.
+    """
+    inv_dt = 1.0 / dt
+    for i in prange(n):
+        vx = (x_pred[i, 0] - x_prev[i, 0]) * inv_dt
+        vy = (x_pred[i, 1] - x_prev[i, 1]) * inv_dt
+        vz = (x_pred[i, 2] - x_prev[i, 2]) * inv_dt
+        speed = math.sqrt(vx * vx + vy * vy + vz * vz)
+        if speed < sleep_speed:
+            vx = 0.0
+            vy = 0.0
+            vz = 0.0
+            for a in range(3):
+                x_pred[i, a] = x_prev[i, a]
+        elif speed > max_speed:
+            s = max_speed / speed
+            vx *= s
+            vy *= s
+            vz *= s
+        v[i, 0] = vx
+        v[i, 1] = vy
+        v[i, 2] = vz
+        for a in range(3):
+            x[i, a] = x_pred[i, a]
+
+
+@njit()
+def all_finite(x, n):
+    """True if the first ``n`` rows of ``x`` (>= n, 3) are all finite."""
+    for i in range(n):
+        for a in range(3):
+            if not math.isfinite(x[i, a]):
+                return False
+    return True
+
+
+@njit()
+def max_displacement(x, x_ref, n):
+    """Largest distance [m] between rows of ``x`` and ``x_ref`` over the first ``n`` rows."""
+    worst = 0.0
+    for i in range(n):
+        dx = x[i, 0] - x_ref[i, 0]
+        dy = x[i, 1] - x_ref[i, 1]
+        dz = x[i, 2] - x_ref[i, 2]
+        worst = max(worst, dx * dx + dy * dy + dz * dz)
+    return math.sqrt(worst)

@@ -1,0 +1,68 @@
+"""The LR neighbour grid: preallocated arrays plus the kernels of :mod:`sim.kernels.neighbors`."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from sim.errors import SimulationError
+from sim.kernels.neighbors import assign_cells, build_neighbor_lists, counting_sort
+
+
+class NeighborGrid:
+    """Dense uniform grid over a box, rebuilt by counting sort, with fixed-capacity neighbour lists.
+
+    Args:
+        lo, hi: corners of the gridded box [m], (3,); points outside are clamped into the border
+            cells, so they are still found (only less efficiently).
+        cell_size: cell edge [m]; must be at least the largest interaction distance.
+        capacity: maximum number of points.
+        max_neighbors: capacity K of each neighbour list.
+
+    Attributes:
+        cell: flat cell index per point, (capacity,) int64.
+        start: first sorted slot of each cell, (n_cells + 1,) int64.
+        order: point indices sorted by cell, (capacity,) int64.
+        nbr: neighbour indices, (capacity, K) int32.
+        count: neighbour count per point, (capacity,) int64.
+    """
+
+    def __init__(self, lo, hi, cell_size: float, capacity: int, max_neighbors: int) -> None:
+        lo = np.asarray(lo, dtype=np.float64)
+        hi = np.asarray(hi, dtype=np.float64)
+        if lo.shape != (3,) or hi.shape != (3,) or np.any(hi <= lo):
+            raise ValueError(f"grid box needs lo < hi, both shape (3,); got {lo}, {hi}")
+        if not cell_size > 0:
+            raise ValueError(f"cell_size must be positive, got {cell_size!r}")
+        self.origin = lo.copy()
+        self.cell_size = float(cell_size)
+        self.inv_h = 1.0 / self.cell_size
+        self.dims = np.maximum(np.ceil((hi - lo) * self.inv_h).astype(np.int64), 1)
+        self.n_cells = int(np.prod(self.dims))
+        self.cell = np.zeros(capacity, dtype=np.int64)
+        self.start = np.zeros(self.n_cells + 1, dtype=np.int64)
+        self.order = np.zeros(capacity, dtype=np.int64)
+        self.nbr = np.zeros((capacity, max_neighbors), dtype=np.int32)
+        self.count = np.zeros(capacity, dtype=np.int64)
+
+    def sort(self, x: np.ndarray, n: int) -> None:
+        """Bin the first ``n`` points of ``x`` (capacity, 3) [m] into the grid."""
+        assign_cells(x, n, self.origin, self.inv_h, self.dims, self.cell)
+        counting_sort(self.cell, n, self.n_cells, self.start, self.order)
+
+    def build(self, x: np.ndarray, radius: np.ndarray, n: int, margin: float) -> None:
+        """Sort the points, then list the pairs closer than ``r_i + r_j + margin`` [m].
+
+        Raises:
+            SimulationError: a neighbour list overflowed (raise ``max_neighbors``).
+        """
+        self.sort(x, n)
+        build_neighbor_lists(
+            x, radius, n, self.origin, self.inv_h, self.dims, self.start, self.order, margin,
+            self.nbr, self.count,
+        )  # fmt: skip
+        if n and int(self.count[:n].max()) > self.nbr.shape[1]:
+            worst = int(self.count[:n].max())
+            raise SimulationError(
+                f"a particle has {worst} neighbours but max_neighbors is {self.nbr.shape[1]}; "
+                "raise SimParams.max_neighbors"
+            )

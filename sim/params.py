@@ -1,0 +1,128 @@
+"""Validated, immutable simulation parameters (:class:`SimParams`)."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass, field
+
+
+def _range(lo: float, hi: float, *, lo_open: bool = False, integer: bool = False) -> dict:
+    return {"lo": lo, "hi": hi, "lo_open": lo_open, "integer": integer}
+
+
+def _f(default: float, lo: float, hi: float, *, lo_open: bool = False):
+    return field(default=default, metadata=_range(lo, hi, lo_open=lo_open))
+
+
+def _i(default: int, lo: int, hi: int):
+    return field(default=default, metadata=_range(lo, hi, integer=True))
+
+
+def validate_fields(obj) -> None:
+    """Check every dataclass field of ``obj`` against the range stored in its metadata.
+
+    Raises:
+        TypeError: a field has the wrong type.
+        ValueError: a field is outside its allowed range, naming field, value and range.
+    """
+    for f in dataclasses.fields(obj):
+        spec = f.metadata
+        if "lo" not in spec:
+            continue
+        value = getattr(obj, f.name)
+        if spec["integer"]:
+            if isinstance(value, bool) or not isinstance(value, int):
+                raise TypeError(f"{type(obj).__name__}.{f.name} must be an int, got {value!r}")
+        else:
+            if isinstance(value, bool) or not isinstance(value, (int, float)):
+                raise TypeError(f"{type(obj).__name__}.{f.name} must be a number, got {value!r}")
+            if not math.isfinite(value):
+                raise ValueError(f"{type(obj).__name__}.{f.name} must be finite, got {value!r}")
+        lo, hi = spec["lo"], spec["hi"]
+        below = value <= lo if spec["lo_open"] else value < lo
+        if below or value > hi:
+            bracket = "(" if spec["lo_open"] else "["
+            raise ValueError(
+                f"{type(obj).__name__}.{f.name} = {value!r} is out of range; allowed {bracket}{lo}, {hi}]"
+            )
+
+
+@dataclass(frozen=True)
+class SimParams:
+    """Parameters of the low-resolution (LR) position-based granular solver.
+
+    All quantities are SI. Create with keyword arguments; every value is validated at
+    construction and a bad one raises ``ValueError`` naming the field, the value and the range.
+    Use :func:`dataclasses.replace` to derive a modified copy.
+    """
+
+    # --- time stepping -------------------------------------------------------------------
+    frame_dt: float = _f(1.0 / 60.0, 0.0, 0.1, lo_open=True)
+    """Duration of one :meth:`Simulator.step` frame [s]."""
+    substeps: int = _i(4, 1, 64)
+    """PBD substeps per frame; each substep lasts ``frame_dt / substeps``."""
+    iterations: int = _i(4, 1, 64)
+    """Jacobi constraint iterations per substep."""
+    stabilization_iterations: int = _i(0, 0, 16)
+    """Contact-only pre-stabilization iterations per substep (move start and predicted positions)."""
+    relaxation: float = _f(1.5, 0.0, 2.0, lo_open=True)
+    """Over-relaxation factor applied to the averaged Jacobi correction (dimensionless)."""
+    gravity: float = _f(9.81, 0.0, 100.0)
+    """Gravitational acceleration along -z [m/s^2]."""
+    damping: float = _f(0.0, 0.0, 100.0)
+    """Linear velocity damping rate [1/s]; 0 disables it."""
+    max_speed: float = _f(20.0, 0.0, 1000.0, lo_open=True)
+    """Speeds are clamped to this value after each substep [m/s]."""
+    sleep_speed: float = _f(0.02, 0.0, 1.0)
+    """Particles slower than this after a substep are put back at their start position [m/s]."""
+
+    # --- material --------------------------------------------------------------------------
+    radius: float = _f(0.025, 0.0, 1.0, lo_open=True)
+    """Base LR particle radius r0 [m]."""
+    density: float = _f(1600.0, 0.0, 1e5, lo_open=True)
+    """Mass density of an LR particle's sphere [kg/m^3]; base mass = density * 4/3 pi r0^3."""
+    friction_static: float = _f(0.8, 0.0, 5.0)
+    """Particle-particle static friction coefficient mu_s (dimensionless)."""
+    friction_kinetic: float = _f(0.6, 0.0, 5.0)
+    """Particle-particle kinetic friction coefficient mu_k (dimensionless), at most mu_s."""
+    boundary_friction_static: float = _f(1.0, 0.0, 5.0)
+    """Static friction against the floor, container walls and static obstacles."""
+    boundary_friction_kinetic: float = _f(0.8, 0.0, 5.0)
+    """Kinetic friction against the floor, container walls and static obstacles, at most static."""
+    bucket_friction_static: float = _f(0.6, 0.0, 5.0)
+    """Static friction against the bucket plates."""
+    bucket_friction_kinetic: float = _f(0.5, 0.0, 5.0)
+    """Kinetic friction against the bucket plates, at most static."""
+
+    # --- neighbour search ------------------------------------------------------------------
+    neighbor_margin: float = _f(0.5, 0.0, 4.0)
+    """Extra search distance beyond contact, as a multiple of ``radius`` (dimensionless)."""
+    max_neighbors: int = _i(40, 8, 256)
+    """Capacity of each particle's neighbour list; overflow raises ``SimulationError``."""
+
+    def __post_init__(self) -> None:
+        validate_fields(self)
+        for kind in ("", "boundary_", "bucket_"):
+            mu_s = getattr(self, f"{kind}friction_static")
+            mu_k = getattr(self, f"{kind}friction_kinetic")
+            if mu_k > mu_s:
+                raise ValueError(
+                    f"SimParams.{kind}friction_kinetic = {mu_k!r} is out of range; "
+                    f"allowed [0, {kind}friction_static = {mu_s!r}]"
+                )
+
+    @property
+    def dt(self) -> float:
+        """Substep duration [s]."""
+        return self.frame_dt / self.substeps
+
+    @property
+    def base_mass(self) -> float:
+        """Mass of a base-resolution LR particle [kg]."""
+        return self.density * 4.0 / 3.0 * math.pi * self.radius**3
+
+    @classmethod
+    def field_names(cls) -> tuple[str, ...]:
+        """Names of all parameters."""
+        return tuple(f.name for f in dataclasses.fields(cls))

@@ -1,0 +1,196 @@
+"""The paper's three demo scenes at its LR particle counts: piling, compact box and excavator.
+
+``build(name, seed=..., scale=..., **overrides)`` returns a ready :class:`~sim.Simulator`;
+``overrides`` are :class:`~sim.SimParams` fields. ``scale`` in (0, 1] multiplies the particle
+count (lengths of the particle block shrink by its cube root), for fast tests.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Callable
+
+import numpy as np
+
+from sim.bucket import Bucket
+from sim.lattice import close_packing, cubic_packing
+from sim.params import SimParams
+from sim.simulator import Simulator
+
+#: LR particle counts of the paper's Table 1 at ``scale=1``.
+FULL_COUNTS = {"piling": 6460, "compact_box": 5760, "excavator": 5760}
+
+
+def _piling(params: SimParams, rng: np.random.Generator, scale: float) -> Simulator:
+    """A free-standing cylindrical column collapses onto a rough floor into a pile."""
+    r = params.radius
+    n = max(8, round(FULL_COUNTS["piling"] * scale))
+    c = scale ** (1.0 / 3.0)
+    column_r = 0.6 * c
+    half = max(1.8 * c, column_r + 0.3)
+    lo, hi = np.array([0.0, 0.0, 0.0]), np.array([2 * half, 2 * half, 3.0 * c + 0.5])
+    block = close_packing([half - column_r, half - column_r, 0.0], [half + column_r, half + column_r, 10.0], r)
+    inside = np.hypot(block[:, 0] - half, block[:, 1] - half) <= column_r - r
+    x = block[inside][:n]
+    if x.shape[0] < n:
+        raise AssertionError("column too small for the requested particle count")
+    x = x + rng.uniform(-0.01 * r, 0.01 * r, size=x.shape)
+    sim = Simulator(params, domain_lo=lo, domain_hi=hi, capacity=2 * n, max_radius=_max_radius(params))
+    sim.add_particles(x)
+    return sim
+
+
+def _compact_box(params: SimParams, rng: np.random.Generator, scale: float) -> Simulator:
+    """A loose block drops and settles into a dense packing inside a closed box."""
+    r = params.radius
+    c = scale ** (1.0 / 3.0)
+    nxy, nz = max(2, round(24 * c)), max(2, round(10 * c))
+    side = nxy * 2 * r
+    lo, hi = np.zeros(3), np.array([side, side, 1.5 * nz * 2 * r + 0.5])
+    spacing = side / nxy
+    x = cubic_packing((nxy, nxy, nz), spacing, [spacing / 2, spacing / 2, r + 0.05])
+    x[:, 2] += (x[:, 2] - r) * 0.15  # looser vertically: the block compacts as it settles
+    x[:, :2] += rng.uniform(-0.15 * r, 0.15 * r, size=(x.shape[0], 2))
+    x[:, :2] = np.clip(x[:, :2], r, side - r)
+    sim = Simulator(params, domain_lo=lo, domain_hi=hi, capacity=2 * x.shape[0], max_radius=_max_radius(params))
+    sim.add_particles(x)
+    return sim
+
+
+#: The excavator scene's scripted scoop cycle: (duration [s], vx [m/s], vz [m/s], pitch rate [rad/s]).
+SCOOP_CYCLE = (
+    (0.5, 0.0, -0.5, 0.0),  # descend into the bed
+    (1.0, 0.6, 0.0, 0.0),  # drag through the bed, opening first
+    (0.6, 0.0, 0.2, 1.0),  # curl the bucket up
+    (0.6, 0.0, 0.6, 0.0),  # lift
+    (1.0, -0.6, 0.0, 0.0),  # travel back
+    (0.6, 0.0, -0.23 / 0.6, -1.0),  # uncurl and lower to the start pose
+)
+
+
+def scoop_controller(cycle=SCOOP_CYCLE) -> Callable[[Simulator], None]:
+    """A controller that replays the piecewise-constant bucket velocity ``cycle`` forever."""
+    period = sum(seg[0] for seg in cycle)
+
+    def control(sim: Simulator) -> None:
+        t = sim.time % period
+        for duration, vx, vz, rate in cycle:
+            if t < duration - 1e-9:
+                sim.bucket.set_velocity((vx, 0.0, vz), rate)
+                return
+            t -= duration
+        sim.bucket.set_velocity((0.0, 0.0, 0.0), 0.0)
+
+    return control
+
+
+def excavator_layout(scale: float, radius: float) -> dict:
+    """Geometry of the excavator scene [m]: bin, divider wall, dump zone and domain."""
+    c = scale ** (1.0 / 3.0)
+    bin_len, width = 1.2 * c, 1.2 * c
+    wall = 0.05
+    dump_len = 0.8 * c
+    bed_h = 0.37 * c
+    return {
+        "bin": (0.0, bin_len),
+        "divider": (bin_len, bin_len + wall),
+        "dump": (bin_len + wall, bin_len + wall + dump_len),
+        "width": width,
+        "bed_height": bed_h,
+        "divider_height": bed_h + 0.1,
+        "domain_hi": (bin_len + wall + dump_len, width, 1.5),
+    }
+
+
+def _excavator(params: SimParams, rng: np.random.Generator, scale: float) -> Simulator:
+    """A close-packed soil bed in a bin beside a dump zone; a scripted bucket scoops through it."""
+    r = params.radius
+    n = max(8, round(FULL_COUNTS["excavator"] * scale))
+    lay = excavator_layout(scale, r)
+    lo, hi = np.zeros(3), np.array(lay["domain_hi"])
+    x = close_packing([0.0, 0.0, 0.0], [lay["bin"][1], lay["width"], 5.0], r)[:n]
+    d0, d1 = lay["divider"]
+    divider = np.array([[(d0 + d1) / 2, lay["width"] / 2, lay["divider_height"] / 2,
+                         (d1 - d0) / 2, lay["width"] / 2, lay["divider_height"] / 2]])  # fmt: skip
+    c = scale ** (1.0 / 3.0)
+    bucket = Bucket(length=0.3 * c, width=0.4 * c, height=0.25 * c, thickness=0.02,
+                    position=(0.15 * c, lay["width"] / 2, lay["bed_height"] + 0.18), pitch=-0.3)  # fmt: skip
+    sim = Simulator(params, domain_lo=lo, domain_hi=hi, capacity=2 * n, obstacles=divider, bucket=bucket,
+                    max_radius=_max_radius(params))  # fmt: skip
+    sim.add_particles(x)
+    sim.controller = scoop_controller()
+    del rng  # the close-packed bed is exact; kept for a uniform builder signature
+    return sim
+
+
+def _max_radius(params: SimParams) -> float:
+    """Largest LR radius the scene may hold: one merge level (two base particles)."""
+    return params.radius * 2.0 ** (1.0 / 3.0)
+
+
+_BUILDERS = {"piling": _piling, "compact_box": _compact_box, "excavator": _excavator}
+
+#: Valid scene names.
+NAMES = tuple(_BUILDERS)
+
+
+def build(name: str, *, seed: int = 0, scale: float = 1.0, **overrides) -> Simulator:
+    """Build scene ``name`` with ``SimParams`` overrides.
+
+    Args:
+        name: one of :data:`NAMES`.
+        seed: seed of the simulator's random generator (initial jitter, later splits).
+        scale: particle-count factor in (0, 1].
+        **overrides: :class:`SimParams` fields.
+
+    Raises:
+        ValueError: unknown scene or override, or an invalid value (the message lists valid ones).
+    """
+    if name not in _BUILDERS:
+        raise ValueError(f"unknown scene {name!r}; valid scenes: {', '.join(NAMES)}")
+    if isinstance(scale, bool) or not isinstance(scale, (int, float)) or not (0.0 < scale <= 1.0):
+        raise ValueError(f"scale must be a number in (0, 1], got {scale!r}")
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
+        raise ValueError(f"seed must be a non-negative int, got {seed!r}")
+    valid = set(SimParams.field_names())
+    unknown = sorted(set(overrides) - valid)
+    if unknown:
+        raise ValueError(f"unknown override(s) {unknown}; valid overrides: {', '.join(sorted(valid))}")
+    params = dataclasses.replace(SimParams(), **overrides)
+    rng = np.random.default_rng(seed)
+    sim = _BUILDERS[name](params, rng, float(scale))
+    sim.rng = rng
+    sim.scene = name
+    return sim
+
+
+def repose_angle(sim: Simulator, cell: float | None = None) -> float:
+    """Angle of repose [deg] fitted from the LR surface of a pile around its centre of mass.
+
+    Method: an LR height field (cell = one base diameter) is sampled around the pile's centre;
+    cells whose height lies between 15 % and 85 % of the pile height form the flank. A straight
+    line h = a + b s is fitted to height against horizontal distance s by least squares, twice
+    (the second fit drops points farther than 2 sigma from the first). The angle is atan(-b).
+    """
+    r = sim.params.radius
+    cell = 2 * r if cell is None else cell
+    x = sim.lr.x
+    cx, cy = x[:, 0].mean(), x[:, 1].mean()
+    extent = np.max(np.hypot(x[:, 0] - cx, x[:, 1] - cy)) + 2 * r
+    nx = max(4, int(math.ceil(2 * extent / cell)))
+    h = sim.surface_heights((cx - extent, cy - extent, cx + extent, cy + extent), (nx, nx))
+    centres = (np.arange(nx) + 0.5) * (2 * extent / nx) - extent
+    sx, sy = np.meshgrid(centres, centres, indexing="ij")
+    s = np.hypot(sx, sy).ravel()
+    hv = h.ravel() - sim.domain_lo[2]
+    top = hv.max()
+    flank = (hv > 0.15 * top) & (hv < 0.85 * top)
+    if flank.sum() < 5:
+        return float("nan")
+    s, hv = s[flank], hv[flank]
+    b, a = np.polyfit(s, hv, 1)
+    resid = hv - (a + b * s)
+    keep = np.abs(resid) < 2 * resid.std() + 1e-12
+    b, a = np.polyfit(s[keep], hv[keep], 1)
+    return float(math.degrees(math.atan(-b)))

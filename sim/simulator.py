@@ -1,0 +1,298 @@
+"""The simulator: a thin orchestrator that sequences the PBD kernels over substeps and frames."""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+
+import numpy as np
+
+from sim.bucket import Bucket
+from sim.errors import SimulationError
+from sim.kernels.neighbors import permute_particles
+from sim.kernels.pbd import (
+    all_finite,
+    jacobi_pass,
+    max_displacement,
+    predict,
+    project_colliders,
+    update_velocities,
+)
+from sim.neighbors import NeighborGrid
+from sim.params import SimParams
+from sim.state import LRView, ParticleState
+
+#: Phase names of :attr:`Simulator.timings_ms`, as in the paper's Table 1.
+PHASES = ("lr_update", "hr_update", "neighbor_search", "total")
+
+
+class Simulator:
+    """Low-resolution PBD granular simulation in a container with obstacles and a kinematic bucket.
+
+    z is up; the floor is ``z = domain_lo[2]`` and the container walls are the planes
+    ``x = lo/hi[0]`` and ``y = lo/hi[1]``; there is no ceiling (``domain_hi[2]`` only bounds
+    the neighbour grid; particles above it are still simulated).
+
+    Args:
+        params: solver parameters.
+        domain_lo, domain_hi: container corners [m], (3,).
+        capacity: maximum number of LR particles.
+        obstacles: static axis-aligned boxes (B, 6) = centre, half extents [m], or None.
+        bucket: the kinematic bucket, or None.
+        max_radius: the largest LR radius that will occur [m] (sets the grid cell); defaults to
+            ``params.radius``.
+        seed: seed of :attr:`rng`, the only random source of the simulation.
+
+    Attributes:
+        lr: live LR particle views (``x``, ``v``, ``mass``, ``radius``, ``n``).
+        state: the full particle state.
+        timings_ms: wall time of the last frame per phase [ms] (see :data:`PHASES`).
+        controller: optional callable ``f(sim)`` run at the start of every frame (scripted bucket).
+        gravity: gravitational acceleration [m/s^2], (3,); ``(0, 0, -params.gravity)`` unless a
+            caller tilts it (a tilted gravity is a tilted world).
+    """
+
+    def __init__(
+        self,
+        params: SimParams,
+        *,
+        domain_lo,
+        domain_hi,
+        capacity: int,
+        obstacles: np.ndarray | None = None,
+        bucket: Bucket | None = None,
+        max_radius: float | None = None,
+        seed: int = 0,
+    ) -> None:
+        if not isinstance(params, SimParams):
+            raise TypeError(f"params must be a SimParams, got {type(params).__name__}")
+        self.params = params
+        self.domain_lo = np.asarray(domain_lo, dtype=np.float64).copy()
+        self.domain_hi = np.asarray(domain_hi, dtype=np.float64).copy()
+        if self.domain_lo.shape != (3,) or self.domain_hi.shape != (3,) or np.any(self.domain_hi <= self.domain_lo):
+            raise ValueError(f"domain needs lo < hi, both (3,); got {domain_lo}, {domain_hi}")
+        self.state = ParticleState(capacity)
+        self.lr = LRView(self.state)
+        self.obstacles = np.zeros((0, 6)) if obstacles is None else np.ascontiguousarray(obstacles, dtype=np.float64)
+        if self.obstacles.ndim != 2 or self.obstacles.shape[1] != 6 or np.any(self.obstacles[:, 3:] <= 0):
+            raise ValueError("obstacles must be (B, 6) rows of centre and positive half extents [m]")
+        self.bucket = bucket
+        self._bucket_boxes = bucket.boxes if bucket is not None else np.zeros((0, 6))
+        self._eye = np.eye(3)
+        self._zero3 = np.zeros(3)
+        self.max_radius = float(max_radius) if max_radius is not None else params.radius
+        if self.max_radius < params.radius:
+            raise ValueError(f"max_radius {self.max_radius} is below params.radius {params.radius}")
+        self.margin = params.neighbor_margin * params.radius
+        self.grid = NeighborGrid(
+            self.domain_lo, self.domain_hi, 2.0 * self.max_radius + self.margin, capacity, params.max_neighbors
+        )
+        k = params.max_neighbors
+        self._pair_n = np.zeros((capacity, k))
+        self._pair_t = np.zeros((capacity, k))
+        self._wall_n = np.zeros((capacity, 7))
+        self._wall_t = np.zeros((capacity, 7))
+        self._x_build = np.zeros((capacity, 3))
+        self._tmp1 = np.zeros(capacity)
+        self._grid_dirty = True
+        self.n_neighbor_builds = 0
+        self.rng = np.random.default_rng(seed)
+        self.gravity = np.array([0.0, 0.0, -params.gravity])
+        self.controller: Callable[[Simulator], None] | None = None
+        self.time = 0.0
+        self.frame = 0
+        self.timings_ms = dict.fromkeys(PHASES, 0.0)
+
+    # ------------------------------------------------------------------ particles
+    def add_particles(self, x, v=None, radius=None, mass=None) -> None:
+        """Add LR particles at ``x`` (k, 3) [m]; velocity defaults to 0, radius and mass to base."""
+        x = np.asarray(x, dtype=np.float64)
+        k = x.shape[0] if x.ndim == 2 else 0
+        v = np.zeros((k, 3)) if v is None else v
+        radius = np.full(k, self.params.radius) if radius is None else radius
+        mass = np.full(k, self.params.base_mass) if mass is None else mass
+        self.state.add(x, v, mass, radius)
+        self.invalidate_neighbors()
+
+    def invalidate_neighbors(self) -> None:
+        """Force a neighbour-list rebuild at the next substep (after particles were changed)."""
+        self._grid_dirty = True
+
+    # ------------------------------------------------------------------ stepping
+    def step(self, frames: int = 1) -> None:
+        """Advance ``frames`` frames of ``params.frame_dt`` each.
+
+        Raises:
+            ValueError: ``frames`` is not a positive int.
+            SimulationError: the state became non-finite or a neighbour list overflowed.
+        """
+        if isinstance(frames, bool) or not isinstance(frames, (int, np.integer)) or frames < 1:
+            raise ValueError(f"frames must be a positive int, got {frames!r}")
+        for _ in range(int(frames)):
+            self._frame()
+
+    def _frame(self) -> None:
+        p = self.params
+        t_start = time.perf_counter()
+        t_ns = 0.0
+        if self.controller is not None:
+            self.controller(self)
+        dt = p.dt
+        for _ in range(p.substeps):
+            t_ns += self._substep(dt)
+        self.time += p.frame_dt
+        self.frame += 1
+        if not all_finite(self.state.x, self.state.n):
+            raise SimulationError(f"non-finite LR positions at frame {self.frame}; lower frame_dt or speeds")
+        t_end = time.perf_counter()
+        total = (t_end - t_start) * 1e3
+        self.timings_ms["neighbor_search"] = t_ns * 1e3
+        self.timings_ms["hr_update"] = 0.0
+        self.timings_ms["lr_update"] = total - t_ns * 1e3
+        self.timings_ms["total"] = total
+
+    def _substep(self, dt: float) -> float:
+        """One PBD substep; returns the seconds spent in the neighbour search."""
+        p, s, n = self.params, self.state, self.state.n
+        bucket = self.bucket
+        has_bucket = bucket is not None
+        if has_bucket:
+            bucket.begin_substep(dt)
+            rot0, tr0, rot1, tr1 = bucket.rot0, bucket.trans0, bucket.rot1, bucket.trans1
+            mrot, mtr = bucket.motion_rot, bucket.motion_trans
+        else:
+            rot0 = rot1 = mrot = self._eye
+            tr0 = tr1 = mtr = self._zero3
+        predict(s.x, s.v, n, dt, self.gravity, p.damping, s.x_prev, s.x_pred)
+        t0 = time.perf_counter()
+        # Verlet skin: the lists hold every pair closer than r_i + r_j + margin at build time, so
+        # they stay complete until some particle has moved half the margin since then.
+        if self._grid_dirty or max_displacement(s.x_pred, self._x_build, n) > 0.45 * self.margin:
+            # keep particles sorted by cell: neighbours then sit close together in memory
+            self.grid.sort(s.x_pred, n)
+            permute_particles(self.grid.order, n, s.correction, self._tmp1, s.x, s.x_prev, s.x_pred, s.v,
+                              s.mass, s.inv_mass, s.radius, s.flags, s.level, s.cooldown)  # fmt: skip
+            self.grid.build(s.x_pred, s.radius, n, self.margin)
+            self._x_build[:n] = s.x_pred[:n]
+            self._grid_dirty = False
+            self.n_neighbor_builds += 1
+        t_ns = time.perf_counter() - t0
+        g = self.grid
+        common = (s.radius, s.inv_mass, g.nbr, g.count)
+        colliders = (self.domain_lo, self.domain_hi, p.boundary_friction_static, p.boundary_friction_kinetic,
+                     self.obstacles, has_bucket, self._bucket_boxes)  # fmt: skip
+        acc = (self._pair_n, self._pair_t)
+        wall_acc = (self._wall_n, self._wall_t)
+        for _ in range(p.stabilization_iterations):
+            # contacts evaluated at the start positions; both start and predicted positions move
+            jacobi_pass(s.x_prev, s.x_prev, n, *common, False, 0.0, 0.0, 1.0, False, *acc, *colliders,
+                        rot0, tr0, self._eye, self._zero3, 0.0, 0.0, *wall_acc, True, s.x_pred,
+                        s.correction)  # fmt: skip
+            s.x_prev, s.correction = s.correction, s.x_prev
+        for it in range(p.iterations):
+            jacobi_pass(s.x_pred, s.x_prev, n, *common, True, p.friction_static, p.friction_kinetic,
+                        p.relaxation, it == 0, *acc, *colliders, rot1, tr1, mrot, mtr,
+                        p.bucket_friction_static, p.bucket_friction_kinetic, *wall_acc, False, s.x_pred,
+                        s.correction)  # fmt: skip
+            s.x_pred, s.correction = s.correction, s.x_pred
+        project_colliders(s.x_pred, n, s.radius, self.domain_lo, self.domain_hi, self.obstacles,
+                          has_bucket, self._bucket_boxes, rot1, tr1, *wall_acc)  # fmt: skip
+        update_velocities(s.x_pred, s.x_prev, n, dt, p.max_speed, p.sleep_speed, s.v, s.x)
+        if has_bucket:
+            bucket.end_substep()
+        return t_ns
+
+    # ------------------------------------------------------------------ diagnostics
+    def kinetic_energy(self) -> float:
+        """Total kinetic energy of the LR particles [J]."""
+        n = self.state.n
+        return float(0.5 * np.dot(self.state.mass[:n], np.einsum("ij,ij->i", self.state.v[:n], self.state.v[:n])))
+
+    def momentum(self) -> np.ndarray:
+        """Total linear momentum of the LR particles [kg m/s], (3,)."""
+        n = self.state.n
+        return self.state.mass[:n] @ self.state.v[:n]
+
+    def stats(self) -> dict:
+        """Counts, conserved quantities and last-frame timings.
+
+        Keys: ``n_lr``, ``total_mass`` [kg], ``kinetic_energy`` [J], ``momentum`` [kg m/s] (3,),
+        ``time`` [s], ``frame``, ``timings_ms`` (see :data:`PHASES`).
+        """
+        n = self.state.n
+        return {
+            "n_lr": n,
+            "total_mass": float(self.state.mass[:n].sum()),
+            "kinetic_energy": self.kinetic_energy(),
+            "momentum": self.momentum(),
+            "time": self.time,
+            "frame": self.frame,
+            "timings_ms": dict(self.timings_ms),
+        }
+
+    def mean_kinetic_energy_threshold(self, speed: float = 0.01) -> float:
+        """Kinetic energy per base particle moving at ``speed`` [m/s] [J]: the 'at rest' threshold."""
+        return 0.5 * self.params.base_mass * speed * speed
+
+    def surface_heights(self, bounds, shape) -> np.ndarray:
+        """Top of the highest LR sphere per cell over ``bounds`` = (x0, y0, x1, y1) [m], (nx, ny).
+
+        Cells without particles hold the floor height. A cheap LR-only height field, used for
+        the angle-of-repose fit and as the reference for the HR heightmap.
+        """
+        x0, y0, x1, y1 = map(float, bounds)
+        nx, ny = map(int, shape)
+        if not (x1 > x0 and y1 > y0 and nx > 0 and ny > 0):
+            raise ValueError(f"bad bounds {bounds} or shape {shape}")
+        n = self.state.n
+        x, r = self.state.x[:n], self.state.radius[:n]
+        ix = np.floor((x[:, 0] - x0) / (x1 - x0) * nx).astype(np.int64)
+        iy = np.floor((x[:, 1] - y0) / (y1 - y0) * ny).astype(np.int64)
+        ok = (ix >= 0) & (ix < nx) & (iy >= 0) & (iy < ny)
+        h = np.full(nx * ny, self.domain_lo[2])
+        np.maximum.at(h, ix[ok] * ny + iy[ok], x[ok, 2] + r[ok])
+        return h.reshape(nx, ny)
+
+    def snapshot(self) -> dict[str, np.ndarray]:
+        """Plain-array copy of the full dynamic state (particles, bucket, clock, random generator)."""
+        snap = {f"lr_{k}": v for k, v in self.state.snapshot().items()}
+        snap["time"] = np.array(self.time)
+        snap["frame"] = np.array(self.frame, dtype=np.int64)
+        if self.bucket is not None:
+            b = self.bucket
+            snap["bucket"] = np.concatenate([b.position, [b.pitch], b.velocity, [b.pitch_rate]])
+        state = self.rng.bit_generator.state
+        snap["rng_state"] = np.array([state["state"]["state"], state["state"]["inc"]], dtype=object).astype(str)
+        snap["rng_extra"] = np.array([state["has_uint32"], state["uinteger"]], dtype=np.int64)
+        return snap
+
+    def restore(self, snap: dict[str, np.ndarray]) -> None:
+        """Restore a :meth:`snapshot`; raises ``ValueError`` when it does not fit this simulator."""
+        if not isinstance(snap, dict):
+            raise ValueError("restore() expects the dict returned by snapshot()")
+        if (self.bucket is None) != ("bucket" not in snap):
+            raise ValueError("restore(): snapshot and simulator disagree on having a bucket")
+        for key in ("time", "frame", "rng_state", "rng_extra"):
+            if key not in snap:
+                raise ValueError(f"restore(): missing {key!r}")
+        lr = {k[3:]: v for k, v in snap.items() if k.startswith("lr_")}
+        if self.bucket is not None:
+            b = np.asarray(snap["bucket"], dtype=np.float64)
+            if b.shape != (8,) or not np.all(np.isfinite(b)):
+                raise ValueError(f"restore(): bucket must be 8 finite numbers, got shape {b.shape}")
+        t = float(np.asarray(snap["time"]))
+        if not math.isfinite(t):
+            raise ValueError("restore(): time is not finite")
+        self.state.restore(lr)
+        self.invalidate_neighbors()
+        if self.bucket is not None:
+            self.bucket.set_pose(b[:3], float(b[3]))
+            self.bucket.set_velocity(b[4:7], float(b[7]))
+        self.time = t
+        self.frame = int(np.asarray(snap["frame"]))
+        st = self.rng.bit_generator.state
+        st["state"]["state"] = int(snap["rng_state"][0])
+        st["state"]["inc"] = int(snap["rng_state"][1])
+        st["has_uint32"], st["uinteger"] = (int(v) for v in snap["rng_extra"])
+        self.rng.bit_generator.state = st
