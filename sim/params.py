@@ -37,12 +37,12 @@ def validate_fields(obj) -> None:
         else:
             if isinstance(value, bool) or not isinstance(value, (int, float)):
                 raise TypeError(f"{type(obj).__name__}.{f.name} must be a number, got {value!r}")
-            if not math.isfinite(value):
-                raise ValueError(f"{type(obj).__name__}.{f.name} must be finite, got {value!r}")
         lo, hi = spec["lo"], spec["hi"]
+        bracket = "(" if spec["lo_open"] else "["
+        if not math.isfinite(value):
+            raise ValueError(f"{type(obj).__name__}.{f.name} = {value!r} is not finite; allowed {bracket}{lo}, {hi}]")
         below = value <= lo if spec["lo_open"] else value < lo
         if below or value > hi:
-            bracket = "(" if spec["lo_open"] else "["
             raise ValueError(
                 f"{type(obj).__name__}.{f.name} = {value!r} is out of range; allowed {bracket}{lo}, {hi}]"
             )
@@ -66,7 +66,7 @@ class SimParams:
     """Jacobi constraint iterations per substep."""
     stabilization_iterations: int = _i(0, 0, 16)
     """Contact-only pre-stabilization iterations per substep (move start and predicted positions)."""
-    relaxation: float = _f(1.5, 0.0, 2.0, lo_open=True)
+    relaxation: float = _f(1.8, 0.0, 2.0, lo_open=True)
     """Over-relaxation factor applied to the averaged Jacobi correction (dimensionless)."""
     gravity: float = _f(9.81, 0.0, 100.0)
     """Gravitational acceleration along -z [m/s^2]."""
@@ -75,7 +75,8 @@ class SimParams:
     max_speed: float = _f(20.0, 0.0, 1000.0, lo_open=True)
     """Speeds are clamped to this value after each substep [m/s]."""
     sleep_speed: float = _f(0.02, 0.0, 1.0)
-    """Particles slower than this after a substep are put back at their start position [m/s]."""
+    """Particles slower than this after a substep do not move (they sleep) [m/s]; see
+    :func:`sim.kernels.pbd.update_velocities`."""
 
     # --- material --------------------------------------------------------------------------
     radius: float = _f(0.025, 0.0, 1.0, lo_open=True)

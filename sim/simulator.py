@@ -164,7 +164,7 @@ class Simulator:
         else:
             rot0 = rot1 = mrot = self._eye
             tr0 = tr1 = mtr = self._zero3
-        predict(s.x, s.v, n, dt, self.gravity, p.damping, s.x_prev, s.x_pred)
+        predict(s.x, s.v, s.v_held, n, dt, self.gravity, p.damping, s.x_prev, s.x_pred)
         t0 = time.perf_counter()
         # Verlet skin: the lists hold every pair closer than r_i + r_j + margin at build time, so
         # they stay complete until some particle has moved half the margin since then.
@@ -172,7 +172,7 @@ class Simulator:
             # keep particles sorted by cell: neighbours then sit close together in memory
             self.grid.sort(s.x_pred, n)
             permute_particles(self.grid.order, n, s.correction, self._tmp1, s.x, s.x_prev, s.x_pred, s.v,
-                              s.mass, s.inv_mass, s.radius, s.flags, s.level, s.cooldown)  # fmt: skip
+                              s.v_held, s.mass, s.inv_mass, s.radius, s.flags, s.level, s.cooldown)  # fmt: skip
             self.grid.build(s.x_pred, s.radius, n, self.margin)
             self._x_build[:n] = s.x_pred[:n]
             self._grid_dirty = False
@@ -198,7 +198,8 @@ class Simulator:
             s.x_pred, s.correction = s.correction, s.x_pred
         project_colliders(s.x_pred, n, s.radius, self.domain_lo, self.domain_hi, self.obstacles,
                           has_bucket, self._bucket_boxes, rot1, tr1, *wall_acc)  # fmt: skip
-        update_velocities(s.x_pred, s.x_prev, n, dt, p.max_speed, p.sleep_speed, s.v, s.x)
+        update_velocities(s.x_pred, s.x_prev, n, dt, p.max_speed, p.sleep_speed, self._wall_n[:, 6], s.v,
+                          s.v_held, s.x)  # fmt: skip
         if has_bucket:
             bucket.end_substep()
         return t_ns

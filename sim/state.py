@@ -19,7 +19,9 @@ class ParticleState:
         x: positions at the end of the last substep [m], shape (capacity, 3), float64.
         x_prev: positions at the start of the current substep [m], shape (capacity, 3), float64.
         x_pred: predicted / corrected positions inside a substep [m], shape (capacity, 3), float64.
-        v: velocities [m/s], shape (capacity, 3), float64.
+        v: velocities [m/s], shape (capacity, 3), float64; zero for a sleeping particle.
+        v_held: velocity a sleeping particle holds back until it wakes up [m/s], shape
+            (capacity, 3), float64 (zero for awake particles).
         mass: masses [kg], shape (capacity,), float64.
         inv_mass: inverse masses [1/kg], shape (capacity,), float64.
         radius: radii [m], shape (capacity,), float64; they differ when particles merge or split.
@@ -31,7 +33,7 @@ class ParticleState:
             the solver swaps it with ``x_prev`` / ``x_pred``, so hold no references to those.
     """
 
-    FIELDS = ("x", "x_prev", "x_pred", "v", "mass", "inv_mass", "radius", "flags", "level", "cooldown")
+    FIELDS = ("x", "x_prev", "x_pred", "v", "v_held", "mass", "inv_mass", "radius", "flags", "level", "cooldown")
 
     def __init__(self, capacity: int) -> None:
         if isinstance(capacity, bool) or not isinstance(capacity, (int, np.integer)) or capacity < 1:
@@ -43,6 +45,7 @@ class ParticleState:
         self.x_prev = np.zeros((capacity, 3))
         self.x_pred = np.zeros((capacity, 3))
         self.v = np.zeros((capacity, 3))
+        self.v_held = np.zeros((capacity, 3))
         self.mass = np.zeros(capacity)
         self.inv_mass = np.zeros(capacity)
         self.radius = np.zeros(capacity)
@@ -85,6 +88,7 @@ class ParticleState:
         self.x_prev[s] = x
         self.x_pred[s] = x
         self.v[s] = v
+        self.v_held[s] = 0.0
         self.mass[s] = mass
         self.inv_mass[s] = 1.0 / mass
         self.radius[s] = radius

@@ -81,24 +81,28 @@ def build_neighbor_lists(x, radius, n, origin, inv_h, dims, start, order, margin
     """
     cap = nbr.shape[1]
     for p in prange(n):
-        ci, cj, ck = cell_coords(x[p, 0], x[p, 1], x[p, 2], origin, inv_h, dims)
+        px = x[p, 0]
+        py = x[p, 1]
+        pz = x[p, 2]
+        rp = radius[p]
+        ci, cj, ck = cell_coords(px, py, pz, origin, inv_h, dims)
         c = 0
         for i in range(max(ci - 1, 0), min(ci + 2, dims[0])):
             for j in range(max(cj - 1, 0), min(cj + 2, dims[1])):
+                # the three cells along z are consecutive in the sorted order: one run
                 base = (i * dims[1] + j) * dims[2]
-                for cell_id in range(base + max(ck - 1, 0), base + min(ck + 2, dims[2])):
-                    for s in range(start[cell_id], start[cell_id + 1]):
-                        q = order[s]
-                        if q == p:
-                            continue
-                        dx = x[q, 0] - x[p, 0]
-                        dy = x[q, 1] - x[p, 1]
-                        dz = x[q, 2] - x[p, 2]
-                        reach = radius[p] + radius[q] + margin
-                        if dx * dx + dy * dy + dz * dz < reach * reach:
-                            if c < cap:
-                                nbr[p, c] = q
-                            c += 1
+                for s in range(start[base + max(ck - 1, 0)], start[base + min(ck + 2, dims[2])]):
+                    q = order[s]
+                    if q == p:
+                        continue
+                    dx = x[q, 0] - px
+                    dy = x[q, 1] - py
+                    dz = x[q, 2] - pz
+                    reach = rp + radius[q] + margin
+                    if dx * dx + dy * dy + dz * dz < reach * reach:
+                        if c < cap:
+                            nbr[p, c] = q
+                        c += 1
         count[p] = c
 
 
@@ -121,7 +125,7 @@ def _gather1(arr, order, n, tmp1):
 
 
 @njit()
-def permute_particles(order, n, tmp3, tmp1, x, x_prev, x_pred, v, mass, inv_mass, radius, flags, level,
+def permute_particles(order, n, tmp3, tmp1, x, x_prev, x_pred, v, v_held, mass, inv_mass, radius, flags, level,
                       cooldown):  # fmt: skip
     """Reorder the first ``n`` rows of every particle array so that row p takes row ``order[p]``.
 
@@ -133,6 +137,7 @@ def permute_particles(order, n, tmp3, tmp1, x, x_prev, x_pred, v, mass, inv_mass
     _gather3(x_prev, order, n, tmp3)
     _gather3(x_pred, order, n, tmp3)
     _gather3(v, order, n, tmp3)
+    _gather3(v_held, order, n, tmp3)
     _gather1(mass, order, n, tmp1)
     _gather1(inv_mass, order, n, tmp1)
     _gather1(radius, order, n, tmp1)

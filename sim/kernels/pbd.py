@@ -15,8 +15,10 @@ from sim.kernels.geometry import boxes_sdf, rigid_sdf
 
 
 @pnjit()
-def predict(x, v, n, dt, gravity, damping, x_prev, x_pred):
-    """Apply gravity and damping to ``v``, store ``x_prev = x`` and ``x_pred = x + dt v``.
+def predict(x, v, v_held, n, dt, gravity, damping, x_prev, x_pred):
+    """Set ``v = (v + v_held + dt g)`` damped, ``x_prev = x`` and ``x_pred = x + dt v``.
+
+    ``v_held`` is the velocity a sleeping particle held back (see :func:`update_velocities`).
 
     Args:
         x: positions [m], (>= n, 3). v: velocities [m/s], (>= n, 3), updated in place.
@@ -27,7 +29,7 @@ def predict(x, v, n, dt, gravity, damping, x_prev, x_pred):
     keep = 1.0 / (1.0 + damping * dt)
     for i in prange(n):
         for a in range(3):
-            v[i, a] = (v[i, a] + gravity[a] * dt) * keep
+            v[i, a] = (v[i, a] + v_held[i, a] + gravity[a] * dt) * keep
             x_prev[i, a] = x[i, a]
             x_pred[i, a] = x[i, a] + dt * v[i, a]
 
@@ -265,10 +267,20 @@ def project_colliders(pos, n, radius, lo, hi, obstacles, has_bucket, bucket_boxe
 
 
 @pnjit()
-def update_velocities(x_pred, x_prev, n, dt, max_speed, sleep_speed, v, x):
+def update_velocities(x_pred, x_prev, n, dt, max_speed, sleep_speed, bucket_contact, v, v_held, x):
     """Set ``v = (x_pred - x_prev) / dt`` (speed clamped to ``max_speed``) and ``x = x_pred``.
 
-    A particle slower than ``sleep_speed`` is put to rest at its start position.
+    Sleeping: a particle slower than ``sleep_speed`` that the bucket did not touch this substep
+    stays at its start position with ``v = 0``, and its computed velocity is held back in
+    ``v_held`` (added again by the next :func:`predict`). A particle the contacts hold (resting
+    or slightly creeping) keeps a small, bounded held velocity and does not drift; one that
+    really accelerates (sliding, falling) builds up speed over the substeps and wakes up once
+    past the threshold.
+
+    Args:
+        bucket_contact: per particle, the bucket's normal correction this substep [m], (>= n,);
+            a particle with a positive value never sleeps.
+        v, v_held: outputs [m/s], (>= n, 3).
     """
     inv_dt = 1.0 / dt
     for i in prange(n):
@@ -276,20 +288,24 @@ def update_velocities(x_pred, x_prev, n, dt, max_speed, sleep_speed, v, x):
         vy = (x_pred[i, 1] - x_prev[i, 1]) * inv_dt
         vz = (x_pred[i, 2] - x_prev[i, 2]) * inv_dt
         speed = math.sqrt(vx * vx + vy * vy + vz * vz)
-        if speed < sleep_speed:
-            vx = 0.0
-            vy = 0.0
-            vz = 0.0
+        if speed < sleep_speed and bucket_contact[i] <= 0.0:
+            v_held[i, 0] = vx
+            v_held[i, 1] = vy
+            v_held[i, 2] = vz
             for a in range(3):
+                v[i, a] = 0.0
                 x_pred[i, a] = x_prev[i, a]
-        elif speed > max_speed:
-            s = max_speed / speed
-            vx *= s
-            vy *= s
-            vz *= s
-        v[i, 0] = vx
-        v[i, 1] = vy
-        v[i, 2] = vz
+        else:
+            if speed > max_speed:
+                s = max_speed / speed
+                vx *= s
+                vy *= s
+                vz *= s
+            v[i, 0] = vx
+            v[i, 1] = vy
+            v[i, 2] = vz
+            for a in range(3):
+                v_held[i, a] = 0.0
         for a in range(3):
             x[i, a] = x_pred[i, a]
 

@@ -1,0 +1,126 @@
+"""Small hand-built scenes with a stated physical expectation."""
+
+import math
+
+import numpy as np
+import pytest
+
+import sim
+from sim.lattice import close_packing
+
+
+def _box_sim(capacity=200, **kw):
+    return sim.Simulator(sim.SimParams(**kw), domain_lo=[0, 0, 0], domain_hi=[2, 2, 1], capacity=capacity)
+
+
+def test_pre_stabilization_separates_overlap_to_touching_without_velocity():
+    s = _box_sim(gravity=0.0, sleep_speed=0.0, stabilization_iterations=1)
+    r = s.params.radius
+    s.add_particles([[1.0, 1.0, 0.5], [1.0 + 1.2 * r, 1.0, 0.5]])
+    s.step(30)
+    d = np.linalg.norm(s.lr.x[0] - s.lr.x[1])
+    assert d == pytest.approx(2 * r, rel=1e-9)
+    assert np.abs(s.lr.v).max() < 1e-12
+
+
+def test_overlap_without_pre_stabilization_pushes_apart_conserving_momentum():
+    s = _box_sim(gravity=0.0, sleep_speed=0.0)
+    r = s.params.radius
+    s.add_particles([[1.0, 1.0, 0.5], [1.0 + 1.2 * r, 1.0, 0.5]])
+    s.step(5)
+    assert np.linalg.norm(s.lr.x[0] - s.lr.x[1]) >= 2 * r
+    np.testing.assert_allclose(s.momentum(), 0.0, atol=1e-12)
+
+
+def test_resting_particle_stays_at_rest_on_the_floor():
+    s = _box_sim()
+    r = s.params.radius
+    s.add_particles([[1.0, 1.0, r]])
+    s.step(60)
+    assert s.lr.x[0, 2] == pytest.approx(r, abs=1e-9)
+    assert np.abs(s.lr.v).max() < 1e-9
+
+
+def test_falling_particle_lands_without_bounce():
+    s = _box_sim(sleep_speed=0.0)
+    r = s.params.radius
+    s.add_particles([[1.0, 1.0, 0.5]])
+    s.step(60)
+    assert s.lr.x[0, 2] == pytest.approx(r, abs=1e-6)
+    assert abs(s.lr.v[0, 2]) < 1e-6
+
+
+def _block_on_tilted_floor(tilt_deg, mu=0.6):
+    s = sim.Simulator(
+        sim.SimParams(boundary_friction_static=mu, boundary_friction_kinetic=mu * 0.8),
+        domain_lo=[0, 0, 0], domain_hi=[4, 4, 1], capacity=200,
+    )  # fmt: skip
+    s.add_particles(close_packing([1.8, 1.8, 0.0], [2.1, 2.1, 0.1], s.params.radius))
+    a = math.radians(tilt_deg)
+    s.gravity[:] = [9.81 * math.sin(a), 0.0, -9.81 * math.cos(a)]  # a tilted world
+    x0 = s.lr.x[:, 0].mean()
+    s.step(60)
+    return s.lr.x[:, 0].mean() - x0
+
+
+def test_friction_block_stays_below_and_slides_above_atan_mu():
+    mu = 0.6
+    limit = math.degrees(math.atan(mu))
+    stay = _block_on_tilted_floor(limit - 6, mu)
+    slide = _block_on_tilted_floor(limit + 6, mu)
+    assert abs(stay) < 0.2 * 0.025  # under a fifth of a radius in one second
+    assert slide > 0.2  # metres in one second: clearly sliding
+
+
+def test_no_particle_leaves_the_container_or_sinks_in_the_floor():
+    s = sim.scenes.build("compact_box", scale=0.1)
+    m0, n0 = s.stats()["total_mass"], s.lr.n
+    for _ in range(40):
+        s.step(1)
+        x, r = s.lr.x, s.lr.radius
+        assert np.all(x[:, 2] - r >= -1e-12)
+        assert np.all(x[:, :2] - r[:, None] >= s.domain_lo[:2] - 1e-12)
+        assert np.all(x[:, :2] + r[:, None] <= s.domain_hi[:2] + 1e-12)
+    assert s.lr.n == n0 and s.stats()["total_mass"] == m0
+
+
+@pytest.mark.parametrize("speed", [0.5, 1.0])
+def test_bucket_dragged_through_bed_leaves_no_particle_inside_a_plate(speed):
+    s = sim.scenes.build("excavator", scale=0.2)
+    s.controller = None
+    b = s.bucket
+    b.set_pose([0.15, s.domain_hi[1] / 2, 0.16], -0.2)  # clear of the wall and the floor
+    b.set_velocity([speed, 0.0, 0.0], 0.3)
+    n0, m0 = s.lr.n, s.stats()["total_mass"]
+    inside_plate = 0
+    for _ in range(int(0.25 / speed * 60)):  # stays clear of the divider wall
+        s.step(1)
+        phi = b.signed_distance(s.lr.x)
+        inside_plate += int(np.sum(phi < s.lr.radius * 0.99))
+        assert np.all(s.lr.x[:, 2] - s.lr.radius >= -1e-12)
+    assert inside_plate == 0
+    assert s.lr.n == n0 and s.stats()["total_mass"] == m0
+    assert np.any(b.inside(s.lr.x)), "the bucket should have scooped some particles"
+
+
+def test_non_finite_state_raises_simulation_error_and_object_survives():
+    s = _box_sim()
+    s.add_particles([[1.0, 1.0, 0.5]])
+    s.state.v[0, 0] = np.inf
+    with pytest.raises(sim.SimulationError, match="non-finite"):
+        s.step(1)
+    with pytest.raises(ValueError):
+        s.step(0)
+
+
+def test_snapshot_restore_continues_bit_identically():
+    s = sim.scenes.build("excavator", scale=0.1)
+    s.step(10)
+    snap = s.snapshot()
+    s.step(10)
+    ref = s.lr.x.copy()
+    s.restore(snap)
+    s.step(10)
+    np.testing.assert_array_equal(s.lr.x, ref)
+    with pytest.raises(ValueError):
+        s.restore({"lr_n": np.array(1)})
