@@ -102,6 +102,10 @@ class SimParams:
     max_neighbors: int = _i(40, 8, 256)
     """Capacity of each particle's neighbour list; overflow raises ``SimulationError``."""
 
+    # --- high-resolution grains --------------------------------------------------------------
+    hr_per_lr: int = _i(20, 0, 64)
+    """HR grains sampled per LR particle when a scene is built; 0 builds no grains."""
+
     def __post_init__(self) -> None:
         validate_fields(self)
         for kind in ("", "boundary_", "bucket_"):

@@ -162,6 +162,8 @@ def build(name: str, *, seed: int = 0, scale: float = 1.0, **overrides) -> Simul
     sim = _BUILDERS[name](params, rng, float(scale))
     sim.rng = rng
     sim.scene = name
+    if params.hr_per_lr > 0:
+        sim.enable_hr(params.hr_per_lr)
     return sim
 
 

@@ -22,6 +22,7 @@ from sim.kernels.pbd import (
 from sim.neighbors import NeighborGrid
 from sim.params import SimParams
 from sim.state import LRView, ParticleState
+from sim.upsample import HRParticles, _check_map_args
 
 #: Phase names of :attr:`Simulator.timings_ms`, as in the paper's Table 1.
 PHASES = ("lr_update", "hr_update", "neighbor_search", "total")
@@ -103,6 +104,12 @@ class Simulator:
         self.time = 0.0
         self.frame = 0
         self.timings_ms = dict.fromkeys(PHASES, 0.0)
+        self.hr: HRParticles | None = None
+
+    def enable_hr(self, per_lr: int = 20) -> HRParticles:
+        """Sample ``per_lr`` HR grains inside every current LR particle; they move with the LR field."""
+        self.hr = HRParticles(self, per_lr, self.rng)
+        return self.hr
 
     # ------------------------------------------------------------------ particles
     def add_particles(self, x, v=None, radius=None, mass=None) -> None:
@@ -145,11 +152,16 @@ class Simulator:
         self.frame += 1
         if not all_finite(self.state.x, self.state.n):
             raise SimulationError(f"non-finite LR positions at frame {self.frame}; lower frame_dt or speeds")
+        t_hr = time.perf_counter()
+        if self.hr is not None:
+            self.hr.update(p.frame_dt)
+            if not all_finite(self.hr.x, self.hr.n):
+                raise SimulationError(f"non-finite HR positions at frame {self.frame}")
         t_end = time.perf_counter()
         total = (t_end - t_start) * 1e3
         self.timings_ms["neighbor_search"] = t_ns * 1e3
-        self.timings_ms["hr_update"] = 0.0
-        self.timings_ms["lr_update"] = total - t_ns * 1e3
+        self.timings_ms["hr_update"] = (t_end - t_hr) * 1e3
+        self.timings_ms["lr_update"] = total - t_ns * 1e3 - self.timings_ms["hr_update"]
         self.timings_ms["total"] = total
 
     def _substep(self, dt: float) -> float:
@@ -218,7 +230,7 @@ class Simulator:
     def stats(self) -> dict:
         """Counts, conserved quantities and last-frame timings.
 
-        Keys: ``n_lr``, ``total_mass`` [kg], ``kinetic_energy`` [J], ``momentum`` [kg m/s] (3,),
+        Keys: ``n_lr``, ``n_hr``, ``total_mass`` [kg], ``kinetic_energy`` [J], ``momentum`` [kg m/s] (3,),
         ``time`` [s], ``frame``, ``timings_ms`` (see :data:`PHASES`).
         """
         n = self.state.n
@@ -229,6 +241,7 @@ class Simulator:
             "momentum": self.momentum(),
             "time": self.time,
             "frame": self.frame,
+            "n_hr": 0 if self.hr is None else self.hr.n,
             "timings_ms": dict(self.timings_ms),
         }
 
@@ -242,10 +255,7 @@ class Simulator:
         Cells without particles hold the floor height. A cheap LR-only height field, used for
         the angle-of-repose fit and as the reference for the HR heightmap.
         """
-        x0, y0, x1, y1 = map(float, bounds)
-        nx, ny = map(int, shape)
-        if not (x1 > x0 and y1 > y0 and nx > 0 and ny > 0):
-            raise ValueError(f"bad bounds {bounds} or shape {shape}")
+        x0, y0, x1, y1, nx, ny = _check_map_args(bounds, shape)
         n = self.state.n
         x, r = self.state.x[:n], self.state.radius[:n]
         ix = np.floor((x[:, 0] - x0) / (x1 - x0) * nx).astype(np.int64)
@@ -255,9 +265,21 @@ class Simulator:
         np.maximum.at(h, ix[ok] * ny + iy[ok], x[ok, 2] + r[ok])
         return h.reshape(nx, ny)
 
+    def heightmap(self, bounds, shape) -> np.ndarray:
+        """Surface heights [m] over ``bounds`` = (x_min, y_min, x_max, y_max), shape (nx, ny) float32.
+
+        The first axis runs along x. Built from the HR grains when they exist (see
+        :meth:`HRParticles.heightmap`), otherwise from the LR spheres.
+        """
+        if self.hr is not None:
+            return self.hr.heightmap(bounds, shape)
+        return self.surface_heights(bounds, shape).astype(np.float32)
+
     def snapshot(self) -> dict[str, np.ndarray]:
-        """Plain-array copy of the full dynamic state (particles, bucket, clock, random generator)."""
+        """Plain-array copy of the full dynamic state (particles, grains, bucket, clock, generator)."""
         snap = {f"lr_{k}": v for k, v in self.state.snapshot().items()}
+        if self.hr is not None:
+            snap.update(self.hr.snapshot())
         snap["time"] = np.array(self.time)
         snap["frame"] = np.array(self.frame, dtype=np.int64)
         if self.bucket is not None:
@@ -285,7 +307,11 @@ class Simulator:
         t = float(np.asarray(snap["time"]))
         if not math.isfinite(t):
             raise ValueError("restore(): time is not finite")
+        if (self.hr is None) != ("hr_x" not in snap):
+            raise ValueError("restore(): snapshot and simulator disagree on having HR grains")
         self.state.restore(lr)
+        if self.hr is not None:
+            self.hr.restore(snap)
         self.invalidate_neighbors()
         if self.bucket is not None:
             self.bucket.set_pose(b[:3], float(b[3]))

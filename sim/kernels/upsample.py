@@ -1,0 +1,264 @@
+"""High-resolution (HR) particle kernels: sampling inside LR spheres, advection by the LR velocity
+field (Ihmsen et al. 2012), collision with the colliders, re-seeding, and the heightmap."""
+
+import math
+
+import numpy as np
+from numba import prange
+
+from sim._jit import njit, pnjit
+from sim.kernels.geometry import boxes_sdf, rigid_sdf
+from sim.kernels.neighbors import cell_coords
+
+#: Blend threshold c1 = w(r_j) for support h_j = 3 r_j: (1 - 1/9)^3.
+C1 = 512.0 / 729.0
+
+
+@njit()
+def sample_in_spheres(centres, radii, n_lr, per_lr, candidates, min_dist, out):
+    """Dart-throwing samples inside each LR sphere: ``per_lr`` points per sphere.
+
+    ``candidates`` (n_lr, K, 3) are random points in the unit ball (drawn by the caller's seeded
+    generator, so no pattern repeats between spheres). Each is accepted in turn if it lies at
+    least ``min_dist`` (a fraction of the sphere radius) from the points already accepted in that
+    sphere; if fewer than ``per_lr`` pass, the first rejected candidates fill the rest.
+
+    Args:
+        centres: LR positions [m], (>= n_lr, 3). radii: LR radii [m], (>= n_lr,).
+        n_lr: number of LR spheres. per_lr: samples per sphere.
+        candidates: unit-ball points, (n_lr, K, 3), K >= per_lr.
+        min_dist: minimum spacing as a fraction of the sphere radius.
+        out: output positions [m], (n_lr * per_lr, 3).
+    """
+    k_cand = candidates.shape[1]
+    for s in range(n_lr):
+        base = s * per_lr
+        taken = 0
+        used = np.zeros(k_cand, dtype=np.bool_)
+        for c in range(k_cand):
+            if taken == per_lr:
+                break
+            ok = True
+            for t in range(taken):
+                d2 = 0.0
+                for a in range(3):
+                    e = candidates[s, c, a] * radii[s] - (out[base + t, a] - centres[s, a])
+                    d2 += e * e
+                if d2 < (min_dist * radii[s]) ** 2:
+                    ok = False
+                    break
+            if ok:
+                for a in range(3):
+                    out[base + taken, a] = centres[s, a] + candidates[s, c, a] * radii[s]
+                used[c] = True
+                taken += 1
+        c = 0
+        while taken < per_lr:
+            if not used[c]:
+                for a in range(3):
+                    out[base + taken, a] = centres[s, a] + candidates[s, c, a] * radii[s]
+                taken += 1
+            c += 1
+
+
+@pnjit()
+def advect(xh, vh, lost, m, dt, gravity, lr_x, lr_v, lr_r, origin, inv_h, dims, start, order,
+           c2, tether, lo, hi, r_hr, obstacles, has_bucket, bucket_boxes, b_rot, b_trans, b_vel, b_omega,
+           alpha_out):  # fmt: skip
+    """Move every HR particle by the LR velocity field for one step ``dt`` [s].
+
+    For HR particle i and LR neighbour j (support h_j = 3 r_j):
+    w_ij = max(0, 1 - d^2 / h_j^2)^3, v_bar = sum w v_j / sum w, w_max = max_j w_ij;
+    alpha = 1 - w_max if w_max <= c1 or w_max / sum w >= c2, else 0;
+    v <- (1 - alpha) v_bar + alpha (v + dt g); x <- x + dt v. Then the HR particle is tethered
+    toward the nearest LR sphere when it is more than ``tether`` outside all of them while
+    following the field, and projected out of the bucket, the obstacles and the container
+    (removing the velocity component into the collider, relative to the bucket's motion).
+    An HR particle with no LR neighbour accumulates ``lost`` time [s]; others reset it.
+
+    Args:
+        xh, vh: HR positions [m] and velocities [m/s], (m, 3), updated in place.
+        lost: time without LR neighbours [s], (m,), updated.
+        m: number of HR particles. dt: step [s]. gravity: (3,) [m/s^2].
+        lr_x, lr_v, lr_r: LR positions, velocities, radii.
+        origin, inv_h, dims, start, order: an LR grid with cell size >= max_j h_j.
+        c2: dominance threshold (0.6). tether: allowed distance outside the LR spheres [m].
+        lo, hi: container corners [m]. r_hr: HR radius [m].
+        obstacles: static boxes (B, 6). has_bucket, bucket_boxes, b_rot, b_trans: the bucket pose.
+        b_vel: bucket origin velocity (3,) [m/s]. b_omega: bucket pitch rate [rad/s].
+        alpha_out: output blend factor per HR, (m,).
+    """
+    for i in prange(m):
+        px = xh[i, 0]
+        py = xh[i, 1]
+        pz = xh[i, 2]
+        ci, cj, ck = cell_coords(px, py, pz, origin, inv_h, dims)
+        wsum = 0.0
+        wmax = 0.0
+        sx = 0.0
+        sy = 0.0
+        sz = 0.0
+        best_gap = 1e30
+        best_j = -1
+        for a in range(max(ci - 1, 0), min(ci + 2, dims[0])):
+            for b in range(max(cj - 1, 0), min(cj + 2, dims[1])):
+                base = (a * dims[1] + b) * dims[2]
+                for s in range(start[base + max(ck - 1, 0)], start[base + min(ck + 2, dims[2])]):
+                    j = order[s]
+                    dx = px - lr_x[j, 0]
+                    dy = py - lr_x[j, 1]
+                    dz = pz - lr_x[j, 2]
+                    d2 = dx * dx + dy * dy + dz * dz
+                    h2 = 9.0 * lr_r[j] * lr_r[j]
+                    if d2 >= h2:
+                        continue
+                    q = 1.0 - d2 / h2
+                    w = q * q * q
+                    wsum += w
+                    wmax = max(wmax, w)
+                    sx += w * lr_v[j, 0]
+                    sy += w * lr_v[j, 1]
+                    sz += w * lr_v[j, 2]
+                    gap = math.sqrt(d2) - lr_r[j]
+                    if gap < best_gap:
+                        best_gap = gap
+                        best_j = j
+        if wsum > 0.0:
+            alpha = 1.0 - wmax if (wmax <= C1 or wmax / wsum >= c2) else 0.0
+            inv = 1.0 / wsum
+            vx = (1.0 - alpha) * sx * inv + alpha * (vh[i, 0] + dt * gravity[0])
+            vy = (1.0 - alpha) * sy * inv + alpha * (vh[i, 1] + dt * gravity[1])
+            vz = (1.0 - alpha) * sz * inv + alpha * (vh[i, 2] + dt * gravity[2])
+            lost[i] = 0.0
+        else:
+            alpha = 1.0
+            vx = vh[i, 0] + dt * gravity[0]
+            vy = vh[i, 1] + dt * gravity[1]
+            vz = vh[i, 2] + dt * gravity[2]
+            lost[i] += dt
+        px += dt * vx
+        py += dt * vy
+        pz += dt * vz
+        if alpha == 0.0 and best_j >= 0 and best_gap > tether:
+            # tether: pull back to ``tether`` outside the nearest LR sphere (no velocity change)
+            dx = px - lr_x[best_j, 0]
+            dy = py - lr_x[best_j, 1]
+            dz = pz - lr_x[best_j, 2]
+            d = math.sqrt(dx * dx + dy * dy + dz * dz)
+            if d > 0.0:
+                s = (lr_r[best_j] + tether) / d
+                px = lr_x[best_j, 0] + dx * s
+                py = lr_x[best_j, 1] + dy * s
+                pz = lr_x[best_j, 2] + dz * s
+        # colliders: bucket, obstacles, then the container (which wins)
+        if has_bucket:
+            phi, nx, ny, nz = rigid_sdf(px, py, pz, bucket_boxes, b_rot, b_trans)
+            if phi < r_hr:
+                px += (r_hr - phi) * nx
+                py += (r_hr - phi) * ny
+                pz += (r_hr - phi) * nz
+                # bucket point velocity: v_b + omega_y x (p - origin), pitch turns about +y by -omega
+                rx = px - b_trans[0]
+                rz = pz - b_trans[2]
+                bvx = b_vel[0] - b_omega * rz
+                bvy = b_vel[1]
+                bvz = b_vel[2] + b_omega * rx
+                rn = (vx - bvx) * nx + (vy - bvy) * ny + (vz - bvz) * nz
+                if rn < 0.0:
+                    vx -= rn * nx
+                    vy -= rn * ny
+                    vz -= rn * nz
+        if obstacles.shape[0] > 0:
+            phi, nx, ny, nz = boxes_sdf(px, py, pz, obstacles)
+            if phi < r_hr:
+                px += (r_hr - phi) * nx
+                py += (r_hr - phi) * ny
+                pz += (r_hr - phi) * nz
+                rn = vx * nx + vy * ny + vz * nz
+                if rn < 0.0:
+                    vx -= rn * nx
+                    vy -= rn * ny
+                    vz -= rn * nz
+        if px < lo[0] + r_hr:
+            px = lo[0] + r_hr
+            vx = max(vx, 0.0)
+        elif px > hi[0] - r_hr:
+            px = hi[0] - r_hr
+            vx = min(vx, 0.0)
+        if py < lo[1] + r_hr:
+            py = lo[1] + r_hr
+            vy = max(vy, 0.0)
+        elif py > hi[1] - r_hr:
+            py = hi[1] - r_hr
+            vy = min(vy, 0.0)
+        if pz < lo[2] + r_hr:
+            pz = lo[2] + r_hr
+            vz = max(vz, 0.0)
+        xh[i, 0] = px
+        xh[i, 1] = py
+        xh[i, 2] = pz
+        vh[i, 0] = vx
+        vh[i, 1] = vy
+        vh[i, 2] = vz
+        alpha_out[i] = alpha
+
+
+@njit()
+def reseed_lost(xh, vh, lost, m, max_lost, lr_x, lr_v, lr_r, n_lr, picks, offsets):
+    """Move HR particles lost for longer than ``max_lost`` [s] into LR spheres; returns the count.
+
+    ``picks`` (m,) are uniform random numbers in [0, 1) choosing the host LR particle and
+    ``offsets`` (m, 3) random points in the unit ball (both drawn by the caller's generator).
+    The re-seeded particle takes the host's velocity. Serial and ordered: deterministic.
+    """
+    moved = 0
+    if n_lr == 0:
+        return 0
+    for i in range(m):
+        if lost[i] > max_lost:
+            j = min(int(picks[i] * n_lr), n_lr - 1)
+            for a in range(3):
+                xh[i, a] = lr_x[j, a] + offsets[i, a] * lr_r[j]
+                vh[i, a] = lr_v[j, a]
+            lost[i] = 0.0
+            moved += 1
+    return moved
+
+
+@njit()
+def heightmap(xh, m, r_hr, alpha, x0, y0, x1, y1, nx, ny, floor, has_bucket, bucket_boxes, b_rot, b_trans,
+              load_box, out):  # fmt: skip
+    """Surface height field [m] from HR particles: top of the highest particle per cell.
+
+    Particles that are airborne (blend factor ``alpha`` = 1: no LR neighbour carries them) and
+    particles inside the bucket's inner volume (the load, ``load_box`` = body-frame centre and
+    half extents, (1, 6)) are left out, so the map shows the terrain. Cells that no particle
+    reaches hold ``floor``.
+
+    Args:
+        xh: HR positions [m], (>= m, 3). m: count. r_hr: HR radius [m]. alpha: (>= m,).
+        x0, y0, x1, y1: covered rectangle [m]. nx, ny: cells along x and y.
+        floor: height of empty cells [m].
+        has_bucket, bucket_boxes, b_rot, b_trans: the bucket pose (for the in-bucket test).
+        load_box: (1, 6) body-frame box of the bucket's inner volume.
+        out: output (nx, ny) float32.
+    """
+    for a in range(nx):
+        for b in range(ny):
+            out[a, b] = floor
+    sx = nx / (x1 - x0)
+    sy = ny / (y1 - y0)
+    for i in range(m):
+        if alpha[i] >= 1.0:
+            continue
+        ix = int(math.floor((xh[i, 0] - x0) * sx))
+        iy = int(math.floor((xh[i, 1] - y0) * sy))
+        if ix < 0 or ix >= nx or iy < 0 or iy >= ny:
+            continue
+        if has_bucket:
+            phi, _, _, _ = rigid_sdf(xh[i, 0], xh[i, 1], xh[i, 2], load_box, b_rot, b_trans)
+            if phi <= 0.0:
+                continue
+        top = xh[i, 2] + r_hr
+        if top > out[ix, iy]:
+            out[ix, iy] = top

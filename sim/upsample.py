@@ -1,0 +1,158 @@
+"""High-resolution (HR) particles: many small grains carried by the LR velocity field.
+
+HR particles add visual and observational resolution without adding collisions: they never
+feed back into the LR dynamics. Their count is fixed at creation (``per_lr`` times the LR count)
+and never changes, also when adaptivity merges or splits LR particles.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from sim.kernels.upsample import advect, heightmap, reseed_lost, sample_in_spheres
+from sim.neighbors import NeighborGrid
+
+
+def unit_ball(rng: np.random.Generator, shape: tuple[int, ...]) -> np.ndarray:
+    """Uniform random points in the unit ball, shape ``shape + (3,)``."""
+    g = rng.standard_normal(shape + (3,))
+    g /= np.linalg.norm(g, axis=-1, keepdims=True)
+    return g * rng.random(shape + (1,)) ** (1.0 / 3.0)
+
+
+class HRParticles:
+    """HR grains of a :class:`~sim.Simulator`, sampled inside its LR spheres.
+
+    Args:
+        sim: the simulator whose LR particles carry the grains.
+        per_lr: grains per LR particle at creation.
+        rng: the simulator's seeded generator (sampling and re-seeding draw from it).
+
+    Attributes:
+        x: positions [m], (n, 3) float64. v: velocities [m/s], (n, 3) float64.
+        n: number of HR particles (constant).
+        radius: HR radius [m], volume-consistent: ``r0 * per_lr ** (-1/3)``.
+        alpha: last blend factor per grain (0 follows the LR field, 1 ballistic), (n,).
+        lost: time each grain has spent without LR neighbours [s], (n,).
+        n_reseeded: grains re-seeded in the last update.
+    """
+
+    #: Dominance threshold c2 of the blend (Ihmsen et al. 2012).
+    C2 = 0.6
+    #: A grain without LR neighbours for this long [s] is re-seeded inside the LR volume.
+    MAX_LOST = 0.5
+
+    def __init__(self, sim, per_lr: int, rng: np.random.Generator) -> None:
+        if isinstance(per_lr, bool) or not isinstance(per_lr, (int, np.integer)) or per_lr < 1:
+            raise ValueError(f"per_lr must be a positive int, got {per_lr!r}")
+        lr = sim.lr
+        self._sim = sim
+        self.per_lr = int(per_lr)
+        self.n = lr.n * self.per_lr
+        self.radius = sim.params.radius * self.per_lr ** (-1.0 / 3.0)
+        self.x = np.zeros((self.n, 3))
+        candidates = unit_ball(rng, (lr.n, 4 * self.per_lr))
+        # min spacing 1.2 HR radii inside the LR sphere: dense enough to fit, no clumps
+        sample_in_spheres(lr.x, lr.radius, lr.n, self.per_lr, candidates, 1.2 * self.radius / sim.params.radius,
+                          self.x)  # fmt: skip
+        self.v = np.repeat(lr.v, self.per_lr, axis=0)
+        self.lost = np.zeros(self.n)
+        self.alpha = np.zeros(self.n)
+        self.n_reseeded = 0
+        reach = 3.0 * sim.max_radius
+        self.grid = NeighborGrid(sim.domain_lo, sim.domain_hi, reach, sim.state.capacity, 8)
+        b = sim.bucket
+        self._load_box = np.zeros((1, 6))
+        if b is not None:
+            self._load_box[0] = [b.length / 2, 0.0, b.height / 2, b.length / 2, b.width / 2, b.height / 2]
+        self.tether = 0.5 * sim.params.radius
+        self.clip_to_colliders()
+
+    def clip_to_colliders(self) -> None:
+        """Project grains out of the colliders without moving them otherwise (a zero-length step)."""
+        self._advect(0.0, project_only=True)
+
+    def update(self, dt: float) -> None:
+        """Advect all grains for ``dt`` [s] by the current LR velocity field; re-seed lost ones."""
+        self._advect(dt)
+        lost = self.lost > self.MAX_LOST
+        if lost.any():
+            s = self._sim
+            rng = s.rng
+            picks = np.ones(self.n)
+            offsets = np.zeros((self.n, 3))
+            k = int(lost.sum())
+            picks[lost] = rng.random(k)
+            offsets[lost] = unit_ball(rng, (k,))
+            self.n_reseeded = reseed_lost(self.x, self.v, self.lost, self.n, self.MAX_LOST, s.state.x, s.state.v,
+                                          s.state.radius, s.lr.n, picks, offsets)  # fmt: skip
+        else:
+            self.n_reseeded = 0
+
+    def _advect(self, dt: float, project_only: bool = False) -> None:
+        s = self._sim
+        st = s.state
+        self.grid.sort(st.x, st.n)
+        g = self.grid
+        b = s.bucket
+        has_bucket = b is not None
+        rot = b.rotation if has_bucket else np.eye(3)
+        trans = b.position if has_bucket else np.zeros(3)
+        bvel = b.velocity if has_bucket else np.zeros(3)
+        omega = b.pitch_rate if has_bucket else 0.0
+        gravity = np.zeros(3) if project_only else s.gravity
+        lost = self.lost.copy() if project_only else self.lost
+        v = np.zeros_like(self.v) if project_only else self.v
+        advect(self.x, v, lost, self.n, dt, gravity, st.x, st.v, st.radius, g.origin, g.inv_h, g.dims, g.start,
+               g.order, self.C2, self.tether, s.domain_lo, s.domain_hi, self.radius, s.obstacles, has_bucket,
+               s._bucket_boxes, rot, trans, bvel, omega, self.alpha)  # fmt: skip
+
+    def heightmap(self, bounds, shape) -> np.ndarray:
+        """Surface heights [m] over ``bounds`` = (x_min, y_min, x_max, y_max), (nx, ny) float32.
+
+        Top of the highest grain per cell; airborne grains (no LR neighbour carries them) and
+        grains inside the bucket (its load) are left out; empty cells hold the floor height.
+        """
+        x0, y0, x1, y1, nx, ny = _check_map_args(bounds, shape)
+        s = self._sim
+        b = s.bucket
+        has_bucket = b is not None
+        out = np.empty((nx, ny), dtype=np.float32)
+        heightmap(self.x, self.n, self.radius, self.alpha, x0, y0, x1, y1, nx, ny, s.domain_lo[2], has_bucket,
+                  s._bucket_boxes, b.rotation if has_bucket else np.eye(3),
+                  b.position if has_bucket else np.zeros(3), self._load_box, out)  # fmt: skip
+        return out
+
+    def snapshot(self) -> dict[str, np.ndarray]:
+        """Plain-array copy of the grain state."""
+        return {"hr_x": self.x.copy(), "hr_v": self.v.copy(), "hr_lost": self.lost.copy(),
+                "hr_alpha": self.alpha.copy()}  # fmt: skip
+
+    def restore(self, snap: dict[str, np.ndarray]) -> None:
+        """Restore :meth:`snapshot` output; raises ``ValueError`` on a mismatch."""
+        shapes = {"hr_x": (self.n, 3), "hr_v": (self.n, 3), "hr_lost": (self.n,), "hr_alpha": (self.n,)}
+        for key, shape in shapes.items():
+            if key not in snap:
+                raise ValueError(f"restore(): missing {key!r}")
+            arr = np.asarray(snap[key])
+            if arr.shape != shape or not np.all(np.isfinite(arr)):
+                raise ValueError(f"restore(): {key!r} must be finite with shape {shape}, got {arr.shape}")
+        self.x[:] = snap["hr_x"]
+        self.v[:] = snap["hr_v"]
+        self.lost[:] = snap["hr_lost"]
+        self.alpha[:] = snap["hr_alpha"]
+
+
+def _check_map_args(bounds, shape) -> tuple[float, float, float, float, int, int]:
+    """Validate heightmap ``bounds`` (x_min, y_min, x_max, y_max) [m] and ``shape`` (nx, ny)."""
+    try:
+        x0, y0, x1, y1 = (float(v) for v in bounds)
+        nx, ny = shape
+    except (TypeError, ValueError):
+        raise ValueError(f"bounds must be (x_min, y_min, x_max, y_max) and shape (nx, ny); got {bounds}, {shape}")
+    if not all(np.isfinite([x0, y0, x1, y1])) or not (x1 > x0 and y1 > y0):
+        raise ValueError(f"bounds must be finite with x_max > x_min and y_max > y_min, got {bounds}")
+    for v in (nx, ny):
+        if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or not 1 <= v <= 4096:
+            raise ValueError(f"shape must be two ints in [1, 4096], got {shape}")
+    return x0, y0, x1, y1, int(nx), int(ny)
