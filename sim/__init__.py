@@ -4,7 +4,7 @@ Public API: :class:`Simulator`, :class:`SimParams`, :class:`Bucket`, :mod:`sim.s
 (``sim.scenes.build``) and :class:`SimulationError`.
 """
 
-from sim import scenes  # noqa: E402  (needs Simulator)
+from sim import scenes, upsample  # noqa: E402  (needs Simulator)
 from sim.bucket import Bucket
 from sim.errors import SimulationError
 from sim.params import SimParams

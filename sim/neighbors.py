@@ -38,11 +38,26 @@ class NeighborGrid:
         self.inv_h = 1.0 / self.cell_size
         self.dims = np.maximum(np.ceil((hi - lo) * self.inv_h).astype(np.int64), 1)
         self.n_cells = int(np.prod(self.dims))
+        self.max_cells = self.n_cells
         self.cell = np.zeros(capacity, dtype=np.int64)
         self.start = np.zeros(self.n_cells + 1, dtype=np.int64)
         self.order = np.zeros(capacity, dtype=np.int64)
         self.nbr = np.zeros((capacity, max_neighbors), dtype=np.int32)
         self.count = np.zeros(capacity, dtype=np.int64)
+
+    def refit(self, lo, hi) -> None:
+        """Move the grid onto the box [lo, hi] [m] (keeping the cell size), within its allocation.
+
+        Axes that would need more cells than allocated keep the allocated count (points beyond
+        are clamped into the border cells, which stays correct, only slower).
+        """
+        lo = np.asarray(lo, dtype=np.float64)
+        dims = np.maximum(np.ceil((np.asarray(hi, dtype=np.float64) - lo) * self.inv_h).astype(np.int64), 1)
+        while int(np.prod(dims)) > self.max_cells:
+            dims[np.argmax(dims)] -= 1
+        self.origin[:] = lo
+        self.dims[:] = dims
+        self.n_cells = int(np.prod(dims))
 
     def sort(self, x: np.ndarray, n: int) -> None:
         """Bin the first ``n`` points of ``x`` (capacity, 3) [m] into the grid."""

@@ -69,9 +69,13 @@ SCOOP_CYCLE = (
 )
 
 
-def scoop_controller(cycle=SCOOP_CYCLE) -> Callable[[Simulator], None]:
-    """A controller that replays the piecewise-constant bucket velocity ``cycle`` forever."""
+def scoop_controller(cycle=SCOOP_CYCLE, length_scale: float = 1.0) -> Callable[[Simulator], None]:
+    """A controller that replays the piecewise-constant bucket velocity ``cycle`` forever.
+
+    Linear velocities are multiplied by ``length_scale`` (for scaled-down scenes).
+    """
     period = sum(seg[0] for seg in cycle)
+    cycle = tuple((d, vx * length_scale, vz * length_scale, rate) for d, vx, vz, rate in cycle)
 
     def control(sim: Simulator) -> None:
         t = sim.time % period
@@ -119,7 +123,7 @@ def _excavator(params: SimParams, rng: np.random.Generator, scale: float) -> Sim
     sim = Simulator(params, domain_lo=lo, domain_hi=hi, capacity=2 * n, obstacles=divider, bucket=bucket,
                     max_radius=_max_radius(params))  # fmt: skip
     sim.add_particles(x)
-    sim.controller = scoop_controller()
+    sim.controller = scoop_controller(length_scale=c)
     del rng  # the close-packed bed is exact; kept for a uniform builder signature
     return sim
 

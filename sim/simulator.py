@@ -11,6 +11,7 @@ import numpy as np
 from sim.bucket import Bucket
 from sim.errors import SimulationError
 from sim.kernels.neighbors import permute_particles
+from sim.kernels.upsample import sphere_cap_heights
 from sim.kernels.pbd import (
     all_finite,
     jacobi_pass,
@@ -250,20 +251,17 @@ class Simulator:
         return 0.5 * self.params.base_mass * speed * speed
 
     def surface_heights(self, bounds, shape) -> np.ndarray:
-        """Top of the highest LR sphere per cell over ``bounds`` = (x0, y0, x1, y1) [m], (nx, ny).
+        """LR surface: highest point of the union of LR spheres over each cell, (nx, ny) float64 [m].
 
-        Cells without particles hold the floor height. A cheap LR-only height field, used for
-        the angle-of-repose fit and as the reference for the HR heightmap.
+        ``bounds`` = (x_min, y_min, x_max, y_max) [m]; cells no sphere covers hold the floor
+        height. A cheap LR-only height field, used for the angle-of-repose fit and as the
+        reference for the HR heightmap.
         """
         x0, y0, x1, y1, nx, ny = _check_map_args(bounds, shape)
-        n = self.state.n
-        x, r = self.state.x[:n], self.state.radius[:n]
-        ix = np.floor((x[:, 0] - x0) / (x1 - x0) * nx).astype(np.int64)
-        iy = np.floor((x[:, 1] - y0) / (y1 - y0) * ny).astype(np.int64)
-        ok = (ix >= 0) & (ix < nx) & (iy >= 0) & (iy < ny)
-        h = np.full(nx * ny, self.domain_lo[2])
-        np.maximum.at(h, ix[ok] * ny + iy[ok], x[ok, 2] + r[ok])
-        return h.reshape(nx, ny)
+        out = np.empty((nx, ny))
+        sphere_cap_heights(self.state.x, self.state.radius, self.state.n, x0, y0, x1, y1, nx, ny,
+                           self.domain_lo[2], out)  # fmt: skip
+        return out
 
     def heightmap(self, bounds, shape) -> np.ndarray:
         """Surface heights [m] over ``bounds`` = (x_min, y_min, x_max, y_max), shape (nx, ny) float32.
@@ -278,6 +276,9 @@ class Simulator:
     def snapshot(self) -> dict[str, np.ndarray]:
         """Plain-array copy of the full dynamic state (particles, grains, bucket, clock, generator)."""
         snap = {f"lr_{k}": v for k, v in self.state.snapshot().items()}
+        # where the neighbour lists were built: restoring them makes the continuation bit-identical
+        snap["neighbors_x"] = self._x_build[: self.state.n].copy()
+        snap["neighbors_valid"] = np.array(not self._grid_dirty)
         if self.hr is not None:
             snap.update(self.hr.snapshot())
         snap["time"] = np.array(self.time)
@@ -309,10 +310,16 @@ class Simulator:
             raise ValueError("restore(): time is not finite")
         if (self.hr is None) != ("hr_x" not in snap):
             raise ValueError("restore(): snapshot and simulator disagree on having HR grains")
+        xb = np.asarray(snap.get("neighbors_x", np.zeros((0, 3))), dtype=np.float64)
         self.state.restore(lr)
         if self.hr is not None:
             self.hr.restore(snap)
         self.invalidate_neighbors()
+        n = self.state.n
+        if bool(np.asarray(snap.get("neighbors_valid", False))) and xb.shape == (n, 3) and np.all(np.isfinite(xb)):
+            self._x_build[:n] = xb
+            self.grid.build(self._x_build, self.state.radius, n, self.margin)
+            self._grid_dirty = False
         if self.bucket is not None:
             self.bucket.set_pose(b[:3], float(b[3]))
             self.bucket.set_velocity(b[4:7], float(b[7]))

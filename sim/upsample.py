@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from sim.kernels.upsample import advect, heightmap, reseed_lost, sample_in_spheres
+from sim.kernels.upsample import advect, gather_sorted, heightmap, reseed_lost, sample_in_spheres, sort_grains
 from sim.neighbors import NeighborGrid
 
 
@@ -29,7 +29,8 @@ class HRParticles:
         rng: the simulator's seeded generator (sampling and re-seeding draw from it).
 
     Attributes:
-        x: positions [m], (n, 3) float64. v: velocities [m/s], (n, 3) float64.
+        x: positions [m], (n, 3) float64. v: velocities [m/s], (n, 3) float64. The order of the
+            grains changes now and then (they are kept sorted by grid cell); it carries no meaning.
         n: number of HR particles (constant).
         radius: HR radius [m], volume-consistent: ``r0 * per_lr ** (-1/3)``.
         alpha: last blend factor per grain (0 follows the LR field, 1 ballistic), (n,).
@@ -41,6 +42,8 @@ class HRParticles:
     C2 = 0.6
     #: A grain without LR neighbours for this long [s] is re-seeded inside the LR volume.
     MAX_LOST = 0.5
+    #: Grains are re-sorted by grid cell (for memory locality) every this many updates.
+    SORT_EVERY = 8
 
     def __init__(self, sim, per_lr: int, rng: np.random.Generator) -> None:
         if isinstance(per_lr, bool) or not isinstance(per_lr, (int, np.integer)) or per_lr < 1:
@@ -59,13 +62,28 @@ class HRParticles:
         self.lost = np.zeros(self.n)
         self.alpha = np.zeros(self.n)
         self.n_reseeded = 0
-        reach = 3.0 * sim.max_radius
-        self.grid = NeighborGrid(sim.domain_lo, sim.domain_hi, reach, sim.state.capacity, 8)
+        # query grid: cells of half the largest support, a 5 x 5 x 5 stencil, fitted each update
+        # to the LR bounding box (about 4x fewer candidates than one support-sized cell)
+        self.reach_cells = 2
+        self._cell = 3.0 * sim.max_radius / self.reach_cells
+        self.grid = NeighborGrid(sim.domain_lo - 3.0 * sim.max_radius, sim.domain_hi + 3.0 * sim.max_radius,
+                                 self._cell, sim.state.capacity, 8)  # fmt: skip
         b = sim.bucket
         self._load_box = np.zeros((1, 6))
         if b is not None:
             self._load_box[0] = [b.length / 2, 0.0, b.height / 2, b.length / 2, b.width / 2, b.height / 2]
         self.tether = 0.5 * sim.params.radius
+        cap = sim.state.capacity
+        self._lr_x = np.zeros((3, cap))
+        self._lr_v = np.zeros((3, cap))
+        self._lr_r = np.zeros(cap)
+        self._inv_r2 = np.zeros(cap)
+        self._g_cell = np.zeros(self.n, dtype=np.int64)
+        self._g_order = np.zeros(self.n, dtype=np.int64)
+        self._g_count = np.zeros(self.grid.max_cells + 1, dtype=np.int64)
+        self._tmp3 = np.zeros((self.n, 3))
+        self._tmp1 = np.zeros(self.n)
+        self.updates = 0
         self.clip_to_colliders()
 
     def clip_to_colliders(self) -> None:
@@ -73,27 +91,42 @@ class HRParticles:
         self._advect(0.0, project_only=True)
 
     def update(self, dt: float) -> None:
-        """Advect all grains for ``dt`` [s] by the current LR velocity field; re-seed lost ones."""
-        self._advect(dt)
+        """Re-seed grains lost for too long, then advect all grains for ``dt`` [s] by the LR field.
+
+        Re-seeding comes first so that the advection's collider projection also covers the
+        re-seeded grains.
+        """
         lost = self.lost > self.MAX_LOST
+        self.n_reseeded = 0
         if lost.any():
             s = self._sim
-            rng = s.rng
+            k = int(lost.sum())
             picks = np.ones(self.n)
             offsets = np.zeros((self.n, 3))
-            k = int(lost.sum())
-            picks[lost] = rng.random(k)
-            offsets[lost] = unit_ball(rng, (k,))
+            picks[lost] = s.rng.random(k)
+            offsets[lost] = unit_ball(s.rng, (k,))
             self.n_reseeded = reseed_lost(self.x, self.v, self.lost, self.n, self.MAX_LOST, s.state.x, s.state.v,
                                           s.state.radius, s.lr.n, picks, offsets)  # fmt: skip
-        else:
-            self.n_reseeded = 0
+        self._advect(dt)
+        self.updates += 1
 
     def _advect(self, dt: float, project_only: bool = False) -> None:
         s = self._sim
         st = s.state
-        self.grid.sort(st.x, st.n)
         g = self.grid
+        r_max = float(st.radius[: st.n].max()) if st.n else 0.0
+        if st.n:
+            h = 3.0 * r_max
+            g.inv_h = 1.0 / max(h / self.reach_cells, 1e-9)
+            g.cell_size = 1.0 / g.inv_h
+            lo = st.x[: st.n].min(axis=0) - h
+            hi = st.x[: st.n].max(axis=0) + h
+            g.refit(lo, hi)
+        g.sort(st.x, st.n)
+        gather_sorted(g.order, st.n, st.x, st.v, st.radius, self._lr_x, self._lr_v, self._lr_r, self._inv_r2)
+        if not project_only and self.updates % self.SORT_EVERY == 0:
+            sort_grains(self.x, self.v, self.lost, self.alpha, self.n, g.origin, g.inv_h, g.dims, self._g_cell,
+                        self._g_count, self._g_order, self._tmp3, self._tmp1)  # fmt: skip
         b = s.bucket
         has_bucket = b is not None
         rot = b.rotation if has_bucket else np.eye(3)
@@ -103,15 +136,16 @@ class HRParticles:
         gravity = np.zeros(3) if project_only else s.gravity
         lost = self.lost.copy() if project_only else self.lost
         v = np.zeros_like(self.v) if project_only else self.v
-        advect(self.x, v, lost, self.n, dt, gravity, st.x, st.v, st.radius, g.origin, g.inv_h, g.dims, g.start,
-               g.order, self.C2, self.tether, s.domain_lo, s.domain_hi, self.radius, s.obstacles, has_bucket,
+        advect(self.x, v, lost, self.n, dt, gravity, self._lr_x, self._lr_v, self._lr_r, self._inv_r2, r_max, g.origin,
+               g.inv_h, g.dims, g.start, self.reach_cells, self.C2, self.tether, s.domain_lo, s.domain_hi, self.radius, s.obstacles, has_bucket,
                s._bucket_boxes, rot, trans, bvel, omega, self.alpha)  # fmt: skip
 
     def heightmap(self, bounds, shape) -> np.ndarray:
         """Surface heights [m] over ``bounds`` = (x_min, y_min, x_max, y_max), (nx, ny) float32.
 
         Top of the highest grain per cell; airborne grains (no LR neighbour carries them) and
-        grains inside the bucket (its load) are left out; empty cells hold the floor height.
+        grains inside the bucket (its load) are left out; empty cells hold the floor height, and
+        isolated empty cells among filled ones take their neighbours' mean.
         """
         x0, y0, x1, y1, nx, ny = _check_map_args(bounds, shape)
         s = self._sim
@@ -120,13 +154,13 @@ class HRParticles:
         out = np.empty((nx, ny), dtype=np.float32)
         heightmap(self.x, self.n, self.radius, self.alpha, x0, y0, x1, y1, nx, ny, s.domain_lo[2], has_bucket,
                   s._bucket_boxes, b.rotation if has_bucket else np.eye(3),
-                  b.position if has_bucket else np.zeros(3), self._load_box, out)  # fmt: skip
+                  b.position if has_bucket else np.zeros(3), self._load_box, np.empty_like(out), out)  # fmt: skip
         return out
 
     def snapshot(self) -> dict[str, np.ndarray]:
         """Plain-array copy of the grain state."""
         return {"hr_x": self.x.copy(), "hr_v": self.v.copy(), "hr_lost": self.lost.copy(),
-                "hr_alpha": self.alpha.copy()}  # fmt: skip
+                "hr_alpha": self.alpha.copy(), "hr_updates": np.array(self.updates, dtype=np.int64)}  # fmt: skip
 
     def restore(self, snap: dict[str, np.ndarray]) -> None:
         """Restore :meth:`snapshot` output; raises ``ValueError`` on a mismatch."""
@@ -141,6 +175,7 @@ class HRParticles:
         self.v[:] = snap["hr_v"]
         self.lost[:] = snap["hr_lost"]
         self.alpha[:] = snap["hr_alpha"]
+        self.updates = int(np.asarray(snap.get("hr_updates", 0)))
 
 
 def _check_map_args(bounds, shape) -> tuple[float, float, float, float, int, int]:

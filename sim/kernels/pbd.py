@@ -257,10 +257,14 @@ def project_colliders(pos, n, radius, lo, hi, obstacles, has_bucket, bucket_boxe
                       wall_n, wall_t):  # fmt: skip
     """Hard push-out (no friction) of every particle from the bucket, obstacles and container."""
     for i in prange(n):
-        px, py, pz = _collide_point(
-            i, pos[i, 0], pos[i, 1], pos[i, 2], radius[i], pos, False, False, lo, hi, 0.0, 0.0, obstacles,
-            has_bucket, bucket_boxes, b_rot, b_trans, b_rot, b_trans, 0.0, 0.0, wall_n, wall_t,
-        )  # fmt: skip
+        px = pos[i, 0]
+        py = pos[i, 1]
+        pz = pos[i, 2]
+        for _ in range(3):  # repeated: a particle in a corner touches two colliders
+            px, py, pz = _collide_point(
+                i, px, py, pz, radius[i], pos, False, False, lo, hi, 0.0, 0.0, obstacles,
+                has_bucket, bucket_boxes, b_rot, b_trans, b_rot, b_trans, 0.0, 0.0, wall_n, wall_t,
+            )  # fmt: skip
         pos[i, 0] = px
         pos[i, 1] = py
         pos[i, 2] = pz

@@ -61,33 +61,47 @@ def sample_in_spheres(centres, radii, n_lr, per_lr, candidates, min_dist, out):
             c += 1
 
 
-@pnjit()
-def advect(xh, vh, lost, m, dt, gravity, lr_x, lr_v, lr_r, origin, inv_h, dims, start, order,
+@pnjit(fastmath={"reassoc", "contract", "nsz"})
+def advect(xh, vh, lost, m, dt, gravity, lr_p, lr_v, lr_r, lr_inv_r2, r_max, origin, inv_h, dims, start, reach,
            c2, tether, lo, hi, r_hr, obstacles, has_bucket, bucket_boxes, b_rot, b_trans, b_vel, b_omega,
            alpha_out):  # fmt: skip
     """Move every HR particle by the LR velocity field for one step ``dt`` [s].
 
     For HR particle i and LR neighbour j (support h_j = 3 r_j):
     w_ij = max(0, 1 - d^2 / h_j^2)^3, v_bar = sum w v_j / sum w, w_max = max_j w_ij;
-    alpha = 1 - w_max if w_max <= c1 or w_max / sum w >= c2, else 0;
-    v <- (1 - alpha) v_bar + alpha (v + dt g); x <- x + dt v. Then the HR particle is tethered
-    toward the nearest LR sphere when it is more than ``tether`` outside all of them while
-    following the field, and projected out of the bucket, the obstacles and the container
-    (removing the velocity component into the collider, relative to the bucket's motion).
-    An HR particle with no LR neighbour accumulates ``lost`` time [s]; others reset it.
+    alpha = 0 inside an LR sphere; outside all of them alpha = 1 - w_max if w_max <= c1 or
+    w_max / sum w >= c2, else 0 (grains inside the sand volume never sink through it at rest);
+    v <- (1 - alpha) v_bar + alpha (v + dt g); x <- x + dt v. Then the HR particle is pulled
+    back toward the nearest LR sphere (nearest in units of its radius) when it is more than
+    ``tether`` outside all of them (with no velocity change), and projected out of the bucket,
+    the obstacles and the container (removing the velocity component into the collider,
+    relative to the bucket's motion). An HR particle with no LR neighbour accumulates ``lost``
+    time [s]; others reset it.
+
+    The inner loop is branch-free over structure-of-arrays LR data in grid order, so it
+    vectorizes (``fastmath`` reassociation; the result per grain does not depend on threads).
 
     Args:
         xh, vh: HR positions [m] and velocities [m/s], (m, 3), updated in place.
         lost: time without LR neighbours [s], (m,), updated.
         m: number of HR particles. dt: step [s]. gravity: (3,) [m/s^2].
-        lr_x, lr_v, lr_r: LR positions, velocities, radii.
-        origin, inv_h, dims, start, order: an LR grid with cell size >= max_j h_j.
+        lr_p, lr_v: LR positions and velocities in grid-cell order, (3, >= n) (see
+            :func:`gather_sorted`). lr_r, lr_inv_r2: radii and 1 / radius^2 in that order.
+        r_max: the largest LR radius [m].
+        origin, inv_h, dims, start: the LR grid; cell c holds sorted rows start[c]:start[c+1].
+        reach: stencil half-width in cells; ``reach`` cells must span max_j h_j.
         c2: dominance threshold (0.6). tether: allowed distance outside the LR spheres [m].
         lo, hi: container corners [m]. r_hr: HR radius [m].
         obstacles: static boxes (B, 6). has_bucket, bucket_boxes, b_rot, b_trans: the bucket pose.
         b_vel: bucket origin velocity (3,) [m/s]. b_omega: bucket pitch rate [rad/s].
         alpha_out: output blend factor per HR, (m,).
     """
+    lx = lr_p[0]
+    ly = lr_p[1]
+    lz = lr_p[2]
+    lvx = lr_v[0]
+    lvy = lr_v[1]
+    lvz = lr_v[2]
     for i in prange(m):
         px = xh[i, 0]
         py = xh[i, 1]
@@ -98,33 +112,46 @@ def advect(xh, vh, lost, m, dt, gravity, lr_x, lr_v, lr_r, origin, inv_h, dims, 
         sx = 0.0
         sy = 0.0
         sz = 0.0
-        best_gap = 1e30
-        best_j = -1
-        for a in range(max(ci - 1, 0), min(ci + 2, dims[0])):
-            for b in range(max(cj - 1, 0), min(cj + 2, dims[1])):
+        best_u = 1e30
+        for a in range(max(ci - reach, 0), min(ci + reach + 1, dims[0])):
+            for b in range(max(cj - reach, 0), min(cj + reach + 1, dims[1])):
                 base = (a * dims[1] + b) * dims[2]
-                for s in range(start[base + max(ck - 1, 0)], start[base + min(ck + 2, dims[2])]):
-                    j = order[s]
-                    dx = px - lr_x[j, 0]
-                    dy = py - lr_x[j, 1]
-                    dz = pz - lr_x[j, 2]
-                    d2 = dx * dx + dy * dy + dz * dz
-                    h2 = 9.0 * lr_r[j] * lr_r[j]
-                    if d2 >= h2:
-                        continue
-                    q = 1.0 - d2 / h2
+                for j in range(start[base + max(ck - reach, 0)], start[base + min(ck + reach + 1, dims[2])]):
+                    dx = px - lx[j]
+                    dy = py - ly[j]
+                    dz = pz - lz[j]
+                    # u = d^2 / r_j^2; the support h_j = 3 r_j is u < 9
+                    u = (dx * dx + dy * dy + dz * dz) * lr_inv_r2[j]
+                    q = max(1.0 - u * (1.0 / 9.0), 0.0)
                     w = q * q * q
                     wsum += w
                     wmax = max(wmax, w)
-                    sx += w * lr_v[j, 0]
-                    sy += w * lr_v[j, 1]
-                    sz += w * lr_v[j, 2]
-                    gap = math.sqrt(d2) - lr_r[j]
-                    if gap < best_gap:
-                        best_gap = gap
-                        best_j = j
+                    sx += w * lvx[j]
+                    sy += w * lvy[j]
+                    sz += w * lvz[j]
+                    best_u = min(best_u, u)
+        best_j = -1
+        best_gap = -1.0 if best_u < 1.0 else 1e30
+        if 1.0 <= best_u < 9.0 and (math.sqrt(best_u) - 1.0) * r_max > tether:
+            # nearest sphere (in units of its radius): a second, rarely needed pass
+            for a in range(max(ci - reach, 0), min(ci + reach + 1, dims[0])):
+                for b in range(max(cj - reach, 0), min(cj + reach + 1, dims[1])):
+                    base = (a * dims[1] + b) * dims[2]
+                    for j in range(start[base + max(ck - reach, 0)], start[base + min(ck + reach + 1, dims[2])]):
+                        dx = px - lx[j]
+                        dy = py - ly[j]
+                        dz = pz - lz[j]
+                        if (dx * dx + dy * dy + dz * dz) * lr_inv_r2[j] == best_u:
+                            best_j = j
+            if best_j >= 0:
+                best_gap = (math.sqrt(best_u) - 1.0) * lr_r[best_j]
         if wsum > 0.0:
-            alpha = 1.0 - wmax if (wmax <= C1 or wmax / wsum >= c2) else 0.0
+            # inside an LR sphere the grain is carried by the field; outside all of them it
+            # blends in ballistic motion when far (w_max <= c1) or when one LR particle dominates
+            if best_gap < 0.0:
+                alpha = 0.0
+            else:
+                alpha = 1.0 - wmax if (wmax <= C1 or wmax / wsum >= c2) else 0.0
             inv = 1.0 / wsum
             vx = (1.0 - alpha) * sx * inv + alpha * (vh[i, 0] + dt * gravity[0])
             vy = (1.0 - alpha) * sy * inv + alpha * (vh[i, 1] + dt * gravity[1])
@@ -139,19 +166,19 @@ def advect(xh, vh, lost, m, dt, gravity, lr_x, lr_v, lr_r, origin, inv_h, dims, 
         px += dt * vx
         py += dt * vy
         pz += dt * vz
-        if alpha == 0.0 and best_j >= 0 and best_gap > tether:
+        if best_j >= 0 and best_gap > tether:  # best_j is only looked up when this may hold
             # tether: pull back to ``tether`` outside the nearest LR sphere (no velocity change)
-            dx = px - lr_x[best_j, 0]
-            dy = py - lr_x[best_j, 1]
-            dz = pz - lr_x[best_j, 2]
+            dx = px - lx[best_j]
+            dy = py - ly[best_j]
+            dz = pz - lz[best_j]
             d = math.sqrt(dx * dx + dy * dy + dz * dz)
             if d > 0.0:
                 s = (lr_r[best_j] + tether) / d
-                px = lr_x[best_j, 0] + dx * s
-                py = lr_x[best_j, 1] + dy * s
-                pz = lr_x[best_j, 2] + dz * s
+                px = lx[best_j] + dx * s
+                py = ly[best_j] + dy * s
+                pz = lz[best_j] + dz * s
         # colliders: bucket, obstacles, then the container (which wins)
-        if has_bucket:
+        for _ in range(3 if has_bucket else 0):  # repeated: a grain in a corner touches two plates
             phi, nx, ny, nz = rigid_sdf(px, py, pz, bucket_boxes, b_rot, b_trans)
             if phi < r_hr:
                 px += (r_hr - phi) * nx
@@ -203,6 +230,49 @@ def advect(xh, vh, lost, m, dt, gravity, lr_x, lr_v, lr_r, origin, inv_h, dims, 
         alpha_out[i] = alpha
 
 
+@pnjit()
+def gather_sorted(order, n, x, v, r, xs, vs, rs, inv_r2s):
+    """Copy LR positions, velocities (into (3, >= n) arrays) and radii into grid order; also 1 / r^2."""
+    for p in prange(n):
+        q = order[p]
+        for a in range(3):
+            xs[a, p] = x[q, a]
+            vs[a, p] = v[q, a]
+        rs[p] = r[q]
+        inv_r2s[p] = 1.0 / (r[q] * r[q])
+
+
+@njit()
+def sort_grains(xh, vh, lost, alpha, m, origin, inv_h, dims, cell, count, order, tmp3, tmp1):
+    """Reorder the grains by grid cell so that neighbouring grains sit together in memory.
+
+    ``cell``, ``order`` (>= m,) int64, ``count`` (n_cells + 1,) int64, ``tmp3`` (>= m, 3) and
+    ``tmp1`` (>= m,) float64 are scratch.
+    """
+    n_cells = dims[0] * dims[1] * dims[2]
+    for i in range(m):
+        a, b, c = cell_coords(xh[i, 0], xh[i, 1], xh[i, 2], origin, inv_h, dims)
+        cell[i] = (a * dims[1] + b) * dims[2] + c
+    count[: n_cells + 1] = 0
+    for i in range(m):
+        count[cell[i] + 1] += 1
+    for c in range(n_cells):
+        count[c + 1] += count[c]
+    for i in range(m):
+        c = cell[i]
+        order[count[c]] = i
+        count[c] += 1
+    for arr in (xh, vh):
+        for p in range(m):
+            for a in range(3):
+                tmp3[p, a] = arr[order[p], a]
+        arr[:m] = tmp3[:m]
+    for arr1 in (lost, alpha):
+        for p in range(m):
+            tmp1[p] = arr1[order[p]]
+        arr1[:m] = tmp1[:m]
+
+
 @njit()
 def reseed_lost(xh, vh, lost, m, max_lost, lr_x, lr_v, lr_r, n_lr, picks, offsets):
     """Move HR particles lost for longer than ``max_lost`` [s] into LR spheres; returns the count.
@@ -227,13 +297,13 @@ def reseed_lost(xh, vh, lost, m, max_lost, lr_x, lr_v, lr_r, n_lr, picks, offset
 
 @njit()
 def heightmap(xh, m, r_hr, alpha, x0, y0, x1, y1, nx, ny, floor, has_bucket, bucket_boxes, b_rot, b_trans,
-              load_box, out):  # fmt: skip
+              load_box, scratch, out):  # fmt: skip
     """Surface height field [m] from HR particles: top of the highest particle per cell.
 
     Particles that are airborne (blend factor ``alpha`` = 1: no LR neighbour carries them) and
     particles inside the bucket's inner volume (the load, ``load_box`` = body-frame centre and
     half extents, (1, 6)) are left out, so the map shows the terrain. Cells that no particle
-    reaches hold ``floor``.
+    reaches hold ``floor``, except isolated holes, which :func:`fill_holes` closes.
 
     Args:
         xh: HR positions [m], (>= m, 3). m: count. r_hr: HR radius [m]. alpha: (>= m,).
@@ -241,6 +311,7 @@ def heightmap(xh, m, r_hr, alpha, x0, y0, x1, y1, nx, ny, floor, has_bucket, buc
         floor: height of empty cells [m].
         has_bucket, bucket_boxes, b_rot, b_trans: the bucket pose (for the in-bucket test).
         load_box: (1, 6) body-frame box of the bucket's inner volume.
+        scratch: (nx, ny) float32 work array.
         out: output (nx, ny) float32.
     """
     for a in range(nx):
@@ -262,3 +333,63 @@ def heightmap(xh, m, r_hr, alpha, x0, y0, x1, y1, nx, ny, floor, has_bucket, buc
         top = xh[i, 2] + r_hr
         if top > out[ix, iy]:
             out[ix, iy] = top
+    fill_holes(out, floor, scratch)
+
+
+@njit()
+def fill_holes(h, floor, scratch):
+    """Fill empty cells (``== floor``) of ``h`` (nx, ny) that lie among filled ones, in place.
+
+    An empty cell with at least 4 filled cells among its 8 neighbours takes their mean height;
+    this closes the speckle left where few grains happen to fall into a cell, while the edge of
+    the material (fewer filled neighbours) stays sharp. ``scratch`` (nx, ny) float32.
+    """
+    nx, ny = h.shape
+    scratch[:, :] = h
+    for a in range(nx):
+        for b in range(ny):
+            if scratch[a, b] != floor:
+                continue
+            total = 0.0
+            k = 0
+            for da in range(-1, 2):
+                for db in range(-1, 2):
+                    p = a + da
+                    q = b + db
+                    if (da != 0 or db != 0) and 0 <= p < nx and 0 <= q < ny and scratch[p, q] != floor:
+                        total += scratch[p, q]
+                        k += 1
+            if k >= 4:
+                h[a, b] = total / k
+
+
+@njit()
+def sphere_cap_heights(x, r, n, x0, y0, x1, y1, nx, ny, floor, out):
+    """Highest point of the union of spheres (centres ``x``, radii ``r``) over each cell [m].
+
+    ``out`` (nx, ny) float64 holds, per cell, the maximum over spheres of z + sqrt(r^2 - d^2),
+    with d the horizontal distance from the sphere centre to the nearest point of the cell, or
+    ``floor`` where no sphere reaches the cell.
+    """
+    for a in range(nx):
+        for b in range(ny):
+            out[a, b] = floor
+    hx = (x1 - x0) / nx
+    hy = (y1 - y0) / ny
+    for i in range(n):
+        ri = r[i]
+        a0 = max(int(math.floor((x[i, 0] - ri - x0) / hx)), 0)
+        a1 = min(int(math.floor((x[i, 0] + ri - x0) / hx)), nx - 1)
+        b0 = max(int(math.floor((x[i, 1] - ri - y0) / hy)), 0)
+        b1 = min(int(math.floor((x[i, 1] + ri - y0) / hy)), ny - 1)
+        for a in range(a0, a1 + 1):
+            lo_x = x0 + a * hx
+            dx = max(lo_x - x[i, 0], 0.0, x[i, 0] - (lo_x + hx))
+            for b in range(b0, b1 + 1):
+                lo_y = y0 + b * hy
+                dy = max(lo_y - x[i, 1], 0.0, x[i, 1] - (lo_y + hy))
+                d2 = ri * ri - dx * dx - dy * dy
+                if d2 >= 0.0:
+                    top = x[i, 2] + math.sqrt(d2)
+                    if top > out[a, b]:
+                        out[a, b] = top

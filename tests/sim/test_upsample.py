@@ -1,0 +1,98 @@
+"""HR grains: sampling, advection by the LR field, colliders, heightmap."""
+
+import numpy as np
+import pytest
+
+import sim
+
+
+def test_sampling_puts_per_lr_grains_inside_each_lr_sphere():
+    s = sim.scenes.build("compact_box", scale=0.05)
+    assert s.hr.n == 20 * s.lr.n
+    # grain k * 20 + j is sampled in LR particle k
+    s2 = sim.scenes.build("compact_box", scale=0.05, hr_per_lr=0)
+    grains = sim.upsample.HRParticles(s2, 20, np.random.default_rng(0))
+    d = np.linalg.norm(grains.x.reshape(s2.lr.n, 20, 3) - s2.lr.x[:, None, :], axis=-1)
+    assert np.all(d <= s2.lr.radius[:, None] + 1e-12)
+    # not the same pattern in every sphere (no aliasing)
+    offsets = grains.x.reshape(s2.lr.n, 20, 3) - s2.lr.x[:, None, :]
+    assert not np.allclose(offsets[0], offsets[1])
+
+
+@pytest.mark.parametrize("name", sim.scenes.NAMES)
+def test_grain_count_constant_inside_domain_and_out_of_the_bucket(name):
+    s = sim.scenes.build(name, scale=0.1)
+    n = s.hr.n
+    for _ in range(45):
+        s.step(1)
+        h = s.hr
+        assert h.n == n == h.x.shape[0]
+        assert np.all(np.isfinite(h.x))
+        assert np.all(h.x[:, 2] >= s.domain_lo[2] + h.radius - 1e-12)
+        assert np.all(h.x[:, :2] >= s.domain_lo[:2] + h.radius - 1e-12)
+        assert np.all(h.x[:, :2] <= s.domain_hi[:2] - h.radius + 1e-12)
+        if s.bucket is not None:
+            assert np.all(s.bucket.signed_distance(h.x) >= h.radius * (1 - 1e-9))
+    assert s.stats()["n_hr"] == n
+    assert s.timings_ms["hr_update"] > 0
+
+
+def test_grains_stay_with_the_sand():
+    s = sim.scenes.build("piling", scale=0.1)
+    s.step(120)
+    h, lr = s.hr, s.lr
+    d = np.linalg.norm(h.x[:, None, :] - lr.x[None], axis=-1) - lr.radius[None]
+    far = d.min(axis=1) > 2 * s.params.radius  # farther than one LR diameter from every LR sphere
+    assert far.mean() < 0.01
+
+
+def test_same_seed_bit_identical_grains_with_one_and_two_threads(threads):
+    runs = []
+    for k in (1, 2):
+        threads(k)
+        s = sim.scenes.build("excavator", seed=5, scale=0.1)
+        s.step(20)
+        runs.append(s.hr.x.copy())
+    np.testing.assert_array_equal(runs[0], runs[1])
+
+
+def test_heightmap_contract_and_validation():
+    s = sim.scenes.build("compact_box", scale=0.1)
+    s.step(30)
+    bounds = (0.0, 0.0, s.domain_hi[0], s.domain_hi[1])
+    h = s.heightmap(bounds, (40, 30))
+    assert h.shape == (40, 30) and h.dtype == np.float32
+    lr = s.surface_heights(bounds, (40, 30))
+    inner = lr[5:-5, 5:-5]
+    assert np.sqrt(np.mean((h[5:-5, 5:-5] - inner) ** 2)) < 2 * s.params.radius
+    for bad_bounds, bad_shape in [((0, 0, -1, 1), (4, 4)), ((0, 0, 1, 1), (0, 4)), ((0, 0, 1), (4, 4)),
+                                  ((0, 0, 1, float("nan")), (4, 4)), ((0, 0, 1, 1), (4.5, 4))]:  # fmt: skip
+        with pytest.raises(ValueError):
+            s.heightmap(bad_bounds, bad_shape)
+
+
+def test_heightmap_leaves_out_the_bucket_load():
+    s = sim.scenes.build("excavator", scale=0.2)
+    s.step(150)  # descend, drag and start curling: the bucket holds a load
+    b = s.bucket
+    inside = b.inside(s.hr.x)
+    assert inside.sum() > 0
+    bounds = (0.0, 0.0, s.domain_hi[0], s.domain_hi[1])
+    h = s.heightmap(bounds, (64, 64))
+    top_of_load = s.hr.x[inside, 2].max()
+    assert h.max() <= s.hr.x[~inside, 2].max() + s.hr.radius + 1e-6
+
+
+def test_snapshot_restore_includes_grains():
+    s = sim.scenes.build("excavator", scale=0.1)
+    s.step(5)
+    snap = s.snapshot()
+    s.step(5)
+    ref = s.hr.x.copy()
+    s.restore(snap)
+    s.step(5)
+    np.testing.assert_array_equal(s.hr.x, ref)
+    bad = dict(snap)
+    bad["hr_x"] = bad["hr_x"][:-1]
+    with pytest.raises(ValueError, match="hr_x"):
+        s.restore(bad)
