@@ -10,4 +10,4 @@ from sim.errors import SimulationError
 from sim.params import SimParams
 from sim.simulator import PHASES, Simulator
 
-__all__ = ["PHASES", "Bucket", "SimParams", "SimulationError", "Simulator", "scenes"]
+__all__ = ["PHASES", "Bucket", "SimParams", "SimulationError", "Simulator", "scenes", "upsample"]

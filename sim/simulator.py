@@ -11,7 +11,6 @@ import numpy as np
 from sim.bucket import Bucket
 from sim.errors import SimulationError
 from sim.kernels.neighbors import permute_particles
-from sim.kernels.upsample import sphere_cap_heights
 from sim.kernels.pbd import (
     all_finite,
     jacobi_pass,
@@ -20,6 +19,7 @@ from sim.kernels.pbd import (
     project_colliders,
     update_velocities,
 )
+from sim.kernels.upsample import sphere_cap_heights
 from sim.neighbors import NeighborGrid
 from sim.params import SimParams
 from sim.state import LRView, ParticleState

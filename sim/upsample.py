@@ -137,7 +137,8 @@ class HRParticles:
         lost = self.lost.copy() if project_only else self.lost
         v = np.zeros_like(self.v) if project_only else self.v
         advect(self.x, v, lost, self.n, dt, gravity, self._lr_x, self._lr_v, self._lr_r, self._inv_r2, r_max, g.origin,
-               g.inv_h, g.dims, g.start, self.reach_cells, self.C2, self.tether, s.domain_lo, s.domain_hi, self.radius, s.obstacles, has_bucket,
+               g.inv_h, g.dims, g.start, self.reach_cells, self.C2, self.tether, s.domain_lo, s.domain_hi, self.radius,
+               s.obstacles, has_bucket,
                s._bucket_boxes, rot, trans, bvel, omega, self.alpha)  # fmt: skip
 
     def heightmap(self, bounds, shape) -> np.ndarray:
@@ -183,8 +184,10 @@ def _check_map_args(bounds, shape) -> tuple[float, float, float, float, int, int
     try:
         x0, y0, x1, y1 = (float(v) for v in bounds)
         nx, ny = shape
-    except (TypeError, ValueError):
-        raise ValueError(f"bounds must be (x_min, y_min, x_max, y_max) and shape (nx, ny); got {bounds}, {shape}")
+    except (TypeError, ValueError) as err:
+        raise ValueError(
+            f"bounds must be (x_min, y_min, x_max, y_max) and shape (nx, ny); got {bounds}, {shape}"
+        ) from err
     if not all(np.isfinite([x0, y0, x1, y1])) or not (x1 > x0 and y1 > y0):
         raise ValueError(f"bounds must be finite with x_max > x_min and y_max > y_min, got {bounds}")
     for v in (nx, ny):

@@ -1,5 +1,8 @@
-"""High-resolution (HR) particle kernels: sampling inside LR spheres, advection by the LR velocity
-field (Ihmsen et al. 2012), collision with the colliders, re-seeding, and the heightmap."""
+"""High-resolution (HR) grain kernels: sampling, advection by the LR field, re-seeding, heightmap.
+
+Advection follows Ihmsen et al. (2012); grains collide with the colliders but never with LR
+particles, and never feed back into the LR dynamics.
+"""
 
 import math
 

@@ -79,7 +79,6 @@ def test_heightmap_leaves_out_the_bucket_load():
     assert inside.sum() > 0
     bounds = (0.0, 0.0, s.domain_hi[0], s.domain_hi[1])
     h = s.heightmap(bounds, (64, 64))
-    top_of_load = s.hr.x[inside, 2].max()
     assert h.max() <= s.hr.x[~inside, 2].max() + s.hr.radius + 1e-6
 
 
