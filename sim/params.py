@@ -102,12 +102,41 @@ class SimParams:
     max_neighbors: int = _i(40, 8, 256)
     """Capacity of each particle's neighbour list; overflow raises ``SimulationError``."""
 
+    # --- adaptivity ---------------------------------------------------------------------------
+    adaptive: bool = field(default=False)
+    """Merge interior LR particles and split boundary ones every frame (fixed mode if False)."""
+    adaptive_max_mass: float = _f(2.0, 1.0, 64.0)
+    """Largest merged mass, in base masses (2: one merge level, as in the paper)."""
+    adaptive_split_offset: float = _f(0.6, 0.0, 10.0)
+    """A particle whose neighbour centre is farther than this many radii is boundary (split)."""
+    adaptive_merge_offset: float = _f(0.35, 0.0, 10.0)
+    """Only particles whose neighbour centre is closer than this many radii may merge."""
+    adaptive_planar_ratio: float = _f(0.08, 0.0, 1.0)
+    """Neighbourhoods flatter than this eigenvalue ratio are thin layers (boundary)."""
+    adaptive_isolated: int = _i(3, 0, 100)
+    """Particles with at most this many neighbours (within 3 base radii) are isolated (boundary)."""
+    adaptive_merge_speed: float = _f(0.05, 0.0, 10.0)
+    """Only particles slower than this, pairs whose velocities differ less, merge [m/s]."""
+    adaptive_bucket_reach: float = _f(3.0, 0.0, 100.0)
+    """Particles within this many base radii of the bucket are boundary (dimensionless)."""
+    adaptive_cooldown: float = _f(0.3, 0.0, 100.0)
+    """Time a merged or split particle must wait before it changes again [s]."""
+    adaptive_relax_iterations: int = _i(1, 1, 16)
+    """Contact-only iterations after a pass that merged or split, moving positions only."""
+
     # --- high-resolution grains --------------------------------------------------------------
     hr_per_lr: int = _i(20, 0, 64)
     """HR grains sampled per LR particle when a scene is built; 0 builds no grains."""
 
     def __post_init__(self) -> None:
         validate_fields(self)
+        if not isinstance(self.adaptive, bool):
+            raise TypeError(f"SimParams.adaptive must be a bool, got {self.adaptive!r}")
+        if self.adaptive_merge_offset > self.adaptive_split_offset:
+            raise ValueError(
+                f"SimParams.adaptive_merge_offset = {self.adaptive_merge_offset!r} is out of range; "
+                f"allowed [0, adaptive_split_offset = {self.adaptive_split_offset!r}]"
+            )
         for kind in ("", "boundary_", "bucket_"):
             mu_s = getattr(self, f"{kind}friction_static")
             mu_k = getattr(self, f"{kind}friction_kinetic")

@@ -129,8 +129,8 @@ def _excavator(params: SimParams, rng: np.random.Generator, scale: float) -> Sim
 
 
 def _max_radius(params: SimParams) -> float:
-    """Largest LR radius the scene may hold: one merge level (two base particles)."""
-    return params.radius * 2.0 ** (1.0 / 3.0)
+    """Largest LR radius the scene may hold: that of the largest merged mass."""
+    return params.radius * (params.adaptive_max_mass if params.adaptive else 1.0) ** (1.0 / 3.0)
 
 
 _BUILDERS = {"piling": _piling, "compact_box": _compact_box, "excavator": _excavator}

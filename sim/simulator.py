@@ -8,6 +8,7 @@ from collections.abc import Callable
 
 import numpy as np
 
+from sim.adaptivity import Adaptivity
 from sim.bucket import Bucket
 from sim.errors import SimulationError
 from sim.kernels.neighbors import permute_particles
@@ -106,6 +107,7 @@ class Simulator:
         self.frame = 0
         self.timings_ms = dict.fromkeys(PHASES, 0.0)
         self.hr: HRParticles | None = None
+        self.adaptivity = Adaptivity(self) if params.adaptive else None
 
     def enable_hr(self, per_lr: int = 20) -> HRParticles:
         """Sample ``per_lr`` HR grains inside every current LR particle; they move with the LR field."""
@@ -153,6 +155,8 @@ class Simulator:
         self.frame += 1
         if not all_finite(self.state.x, self.state.n):
             raise SimulationError(f"non-finite LR positions at frame {self.frame}; lower frame_dt or speeds")
+        if self.adaptivity is not None:
+            self.adaptivity.apply()
         t_hr = time.perf_counter()
         if self.hr is not None:
             self.hr.update(p.frame_dt)
@@ -182,14 +186,7 @@ class Simulator:
         # Verlet skin: the lists hold every pair closer than r_i + r_j + margin at build time, so
         # they stay complete until some particle has moved half the margin since then.
         if self._grid_dirty or max_displacement(s.x_pred, self._x_build, n) > 0.45 * self.margin:
-            # keep particles sorted by cell: neighbours then sit close together in memory
-            self.grid.sort(s.x_pred, n)
-            permute_particles(self.grid.order, n, s.correction, self._tmp1, s.x, s.x_prev, s.x_pred, s.v,
-                              s.v_held, s.mass, s.inv_mass, s.radius, s.flags, s.level, s.cooldown)  # fmt: skip
-            self.grid.build(s.x_pred, s.radius, n, self.margin)
-            self._x_build[:n] = s.x_pred[:n]
-            self._grid_dirty = False
-            self.n_neighbor_builds += 1
+            self._rebuild_neighbors(s.x_pred)
         t_ns = time.perf_counter() - t0
         g = self.grid
         common = (s.radius, s.inv_mass, g.nbr, g.count)
@@ -217,6 +214,37 @@ class Simulator:
             bucket.end_substep()
         return t_ns
 
+    def _rebuild_neighbors(self, positions: np.ndarray) -> None:
+        """Sort the particles by cell (reordering every array) and rebuild the lists at ``positions``."""
+        s, n = self.state, self.state.n
+        # keep particles sorted by cell: neighbours then sit close together in memory
+        self.grid.sort(positions, n)
+        permute_particles(self.grid.order, n, s.correction, self._tmp1, s.x, s.x_prev, s.x_pred, s.v,
+                          s.v_held, s.mass, s.inv_mass, s.radius, s.flags, s.level, s.cooldown)  # fmt: skip
+        self.grid.build(positions, s.radius, n, self.margin)
+        self._x_build[:n] = positions[:n]
+        self._grid_dirty = False
+        self.n_neighbor_builds += 1
+
+    def relax_overlaps(self, iterations: int = 1) -> None:
+        """Contact-only Jacobi iterations on the end-of-frame positions, moving positions only.
+
+        Used after merges and splits: the overlaps they created shrink while velocities stay
+        as they are, so no kinetic energy is induced.
+        """
+        s, n = self.state, self.state.n
+        self._rebuild_neighbors(s.x)
+        b = self.bucket
+        has_bucket = b is not None
+        rot = b.rotation if has_bucket else self._eye
+        trans = b.position if has_bucket else self._zero3
+        for _ in range(iterations):
+            jacobi_pass(s.x, s.x, n, s.radius, s.inv_mass, self.grid.nbr, self.grid.count, False, 0.0, 0.0,
+                        self.params.relaxation, False, self._pair_n, self._pair_t, self.domain_lo, self.domain_hi,
+                        0.0, 0.0, self.obstacles, has_bucket, self._bucket_boxes, rot, trans, self._eye,
+                        self._zero3, 0.0, 0.0, self._wall_n, self._wall_t, False, s.x, s.correction)  # fmt: skip
+            s.x[:n] = s.correction[:n]
+
     # ------------------------------------------------------------------ diagnostics
     def kinetic_energy(self) -> float:
         """Total kinetic energy of the LR particles [J]."""
@@ -231,7 +259,8 @@ class Simulator:
     def stats(self) -> dict:
         """Counts, conserved quantities and last-frame timings.
 
-        Keys: ``n_lr``, ``n_hr``, ``total_mass`` [kg], ``kinetic_energy`` [J], ``momentum`` [kg m/s] (3,),
+        Keys: ``n_lr``, ``n_hr``, ``n_merges`` and ``n_splits`` (last frame), ``n_lr_per_level``
+        ({level: count}), ``total_mass`` [kg], ``kinetic_energy`` [J], ``momentum`` [kg m/s] (3,),
         ``time`` [s], ``frame``, ``timings_ms`` (see :data:`PHASES`).
         """
         n = self.state.n
@@ -243,8 +272,15 @@ class Simulator:
             "time": self.time,
             "frame": self.frame,
             "n_hr": 0 if self.hr is None else self.hr.n,
+            "n_merges": 0 if self.adaptivity is None else self.adaptivity.n_merges,
+            "n_splits": 0 if self.adaptivity is None else self.adaptivity.n_splits,
+            "n_lr_per_level": self._level_counts(),
             "timings_ms": dict(self.timings_ms),
         }
+
+    def _level_counts(self) -> dict[int, int]:
+        counts = np.bincount(self.state.level[: self.state.n].astype(np.int64), minlength=1)
+        return {lvl: int(c) for lvl, c in enumerate(counts)}
 
     def mean_kinetic_energy_threshold(self, speed: float = 0.01) -> float:
         """Kinetic energy per base particle moving at ``speed`` [m/s] [J]: the 'at rest' threshold."""

@@ -1,0 +1,86 @@
+"""Adaptive sampling (Gupta & Keyser): merge interior LR particles, split boundary ones.
+
+Once per frame :meth:`Adaptivity.apply` classifies the LR particles, splits boundary particles
+heavier than the base mass (paper Eq. 2), merges pairs of slow, co-moving interior particles
+(paper Eq. 1) and then runs one contact-only Jacobi iteration that moves positions only, so the
+overlaps the changes created shrink without any velocity being induced (no kinetic energy is
+injected). Everything happens inside the fixed capacity of the particle state.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from sim.errors import SimulationError
+from sim.kernels.adaptivity import classify, compact, merge_pairs, pair_for_merge, split_particles
+from sim.neighbors import NeighborGrid
+
+
+class Adaptivity:
+    """Merge/split bookkeeping for one :class:`~sim.Simulator` (see the module docstring).
+
+    Attributes:
+        n_merges: merges in the last pass. n_splits: splits in the last pass.
+        status: classification of the last pass per LR row (see ``sim.kernels.adaptivity``).
+    """
+
+    def __init__(self, sim) -> None:
+        p = sim.params
+        self._sim = sim
+        cap = sim.state.capacity
+        self.reach = 3.0 * p.radius
+        self.grid = NeighborGrid(sim.domain_lo, sim.domain_hi, max(self.reach, sim.max_radius * 2), cap, 8)
+        self.status = np.zeros(cap, dtype=np.int8)
+        self.partner = np.zeros(cap, dtype=np.int64)
+        self.removed = np.zeros(cap, dtype=np.int64)
+        self.directions = np.zeros((cap, 3))
+        self.n_merges = 0
+        self.n_splits = 0
+
+    def apply(self) -> None:
+        """One adaptivity pass over the live LR particles (call between frames)."""
+        s = self._sim
+        p = s.params
+        st = s.state
+        n = st.n
+        np.subtract(st.cooldown[:n], p.frame_dt, out=st.cooldown[:n])
+        g = self.grid
+        g.sort(st.x, n)
+        b = s.bucket
+        has_bucket = b is not None
+        classify(st.x, st.v, st.radius, st.mass, st.cooldown, n, g.origin, g.inv_h, g.dims, g.start, g.order,
+                 self.reach, s.domain_lo, s.domain_hi, p.adaptive_isolated, p.adaptive_split_offset,
+                 p.adaptive_merge_offset, p.adaptive_planar_ratio, p.adaptive_merge_speed, has_bucket,
+                 s._bucket_boxes, b.rotation if has_bucket else s._eye, b.position if has_bucket else s._zero3,
+                 p.adaptive_bucket_reach * p.radius, self.status)  # fmt: skip
+        # split first: children are appended, so the neighbour lists of the old rows stay valid
+        heavy = (self.status[:n] == 0) & (st.mass[:n] > p.base_mass * 1.0000001) & (st.cooldown[:n] <= 0)
+        k = int(heavy.sum())
+        self.n_splits = 0
+        if k:
+            u = s.rng.standard_normal((k, 3))
+            u /= np.linalg.norm(u, axis=1, keepdims=True)
+            self.directions[:n][heavy] = u
+            new_n = split_particles(st.x, st.v, st.v_held, st.mass, st.inv_mass, st.radius, st.level, st.cooldown,
+                                    st.flags, n, self.status, p.base_mass, self.directions, p.adaptive_cooldown,
+                                    st.capacity)  # fmt: skip
+            if new_n < 0:
+                raise SimulationError(
+                    f"splitting {k} particles would exceed the LR capacity {st.capacity} ({n} live)"
+                )
+            self.status[n:new_n] = 1
+            self.n_splits = new_n - n
+            st.n = n = new_n
+        pairs = pair_for_merge(st.x, st.v, st.mass, n, self.status, s.grid.nbr, s.grid.count,
+                               p.adaptive_max_mass * p.base_mass * 1.0000001, p.adaptive_merge_speed,
+                               self.partner)  # fmt: skip
+        self.n_merges = 0
+        if pairs:
+            k = merge_pairs(st.x, st.v, st.v_held, st.mass, st.inv_mass, st.radius, st.level, st.cooldown, n,
+                            self.partner, p.base_mass, p.adaptive_cooldown, self.removed)  # fmt: skip
+            st.n = n = compact((st.x, st.v, st.v_held), (st.mass, st.inv_mass, st.radius, st.cooldown), st.flags,
+                               st.level, n, self.removed, k)  # fmt: skip
+            self.n_merges = k
+        if self.n_merges or self.n_splits:
+            s.relax_overlaps(p.adaptive_relax_iterations)
+

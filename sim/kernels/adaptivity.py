@@ -1,0 +1,275 @@
+"""Adaptivity kernels: boundary classification, merge pairing, merge, split and compaction."""
+
+import math
+
+import numpy as np
+from numba import prange
+
+from sim._jit import njit, pnjit
+from sim.kernels.geometry import rigid_sdf
+from sim.kernels.neighbors import cell_coords
+
+#: Classification results (:func:`classify`).
+BOUNDARY = 0
+NEUTRAL = 1
+MERGEABLE = 2
+
+
+@njit(inline="always")
+def _smallest_eigen_ratio(cxx, cyy, czz, cxy, cxz, cyz):
+    """lambda_min / lambda_max of a symmetric positive semi-definite 3x3 matrix (closed form)."""
+    p1 = cxy * cxy + cxz * cxz + cyz * cyz
+    q = (cxx + cyy + czz) / 3.0
+    p2 = (cxx - q) ** 2 + (cyy - q) ** 2 + (czz - q) ** 2 + 2.0 * p1
+    if p2 <= 1e-300:
+        return 1.0
+    p = math.sqrt(p2 / 6.0)
+    bxx = (cxx - q) / p
+    byy = (cyy - q) / p
+    bzz = (czz - q) / p
+    bxy = cxy / p
+    bxz = cxz / p
+    byz = cyz / p
+    det = bxx * (byy * bzz - byz * byz) - bxy * (bxy * bzz - byz * bxz) + bxz * (bxy * byz - byy * bxz)
+    r = min(max(det / 2.0, -1.0), 1.0)
+    phi = math.acos(r) / 3.0
+    e1 = q + 2.0 * p * math.cos(phi)
+    e3 = q + 2.0 * p * math.cos(phi + 2.0 * math.pi / 3.0)
+    if e1 <= 0.0:
+        return 1.0
+    return max(e3, 0.0) / e1
+
+
+@pnjit()
+def classify(x, v, radius, mass, cooldown, n, origin, inv_h, dims, start, order, reach_r, lo, hi,
+             n_isolated, split_offset, merge_offset, planar_ratio, merge_speed,
+             has_bucket, bucket_boxes, b_rot, b_trans, bucket_reach, status):  # fmt: skip
+    """Classify every LR particle as boundary, neutral or mergeable.
+
+    A particle is *boundary* if (a) it has at most ``n_isolated`` neighbours within ``reach_r``,
+    (b) the unweighted centre of its neighbours is more than ``split_offset`` radii away from it
+    (near the free surface), (c) its neighbourhood is flat (smallest / largest eigenvalue of the
+    neighbour covariance below ``planar_ratio``: a thin layer), or (d) it is within
+    ``bucket_reach`` of the bucket. The floor and the container walls continue the material:
+    neighbours are mirrored across a wall within ``reach_r``, so a particle resting on the floor
+    is not a surface particle. A non-boundary particle is *mergeable* if its centre offset is
+    below ``merge_offset`` (hysteresis), it is slower than ``merge_speed`` and its cool-down is
+    over; otherwise it is *neutral*.
+
+    Args:
+        x, v, radius, mass, cooldown: LR state (>= n rows).
+        origin, inv_h, dims, start, order: an LR grid sorted on ``x`` with cell >= ``reach_r``.
+        reach_r: neighbourhood radius [m]. lo, hi: container corners [m].
+        n_isolated, split_offset, merge_offset, planar_ratio, merge_speed: thresholds.
+        has_bucket, bucket_boxes, b_rot, b_trans: the bucket. bucket_reach: [m].
+        status: output, (>= n,) int8: BOUNDARY, NEUTRAL or MERGEABLE.
+    """
+    r2 = reach_r * reach_r
+    for i in prange(n):
+        px = x[i, 0]
+        py = x[i, 1]
+        pz = x[i, 2]
+        ci, cj, ck = cell_coords(px, py, pz, origin, inv_h, dims)
+        cnt = 0
+        mx = 0.0
+        my = 0.0
+        mz = 0.0
+        sxx = 0.0
+        syy = 0.0
+        szz = 0.0
+        sxy = 0.0
+        sxz = 0.0
+        syz = 0.0
+        for a in range(max(ci - 1, 0), min(ci + 2, dims[0])):
+            for b in range(max(cj - 1, 0), min(cj + 2, dims[1])):
+                base = (a * dims[1] + b) * dims[2]
+                for s in range(start[base + max(ck - 1, 0)], start[base + min(ck + 2, dims[2])]):
+                    j = order[s]
+                    for image in range(6):  # 0: the neighbour itself; 1-5: its mirror in a wall
+                        qx = x[j, 0]
+                        qy = x[j, 1]
+                        qz = x[j, 2]
+                        if image == 0:
+                            if j == i:
+                                continue
+                        else:
+                            axis = (image - 1) // 2
+                            side = (image - 1) % 2
+                            wall = lo[axis] if side == 0 else hi[axis]
+                            if axis == 2 and side == 1:
+                                continue  # no ceiling
+                            p_axis = px if axis == 0 else (py if axis == 1 else pz)
+                            if abs(p_axis - wall) > reach_r:
+                                continue
+                            if axis == 0:
+                                qx = 2.0 * wall - qx
+                            elif axis == 1:
+                                qy = 2.0 * wall - qy
+                            else:
+                                qz = 2.0 * wall - qz
+                        dx = qx - px
+                        dy = qy - py
+                        dz = qz - pz
+                        if dx * dx + dy * dy + dz * dz >= r2:
+                            continue
+                        cnt += 1
+                        mx += dx
+                        my += dy
+                        mz += dz
+                        sxx += dx * dx
+                        syy += dy * dy
+                        szz += dz * dz
+                        sxy += dx * dy
+                        sxz += dx * dz
+                        syz += dy * dz
+        st = BOUNDARY
+        if cnt > n_isolated:
+            inv = 1.0 / cnt
+            mx *= inv
+            my *= inv
+            mz *= inv
+            offset = math.sqrt(mx * mx + my * my + mz * mz) / radius[i]
+            ratio = _smallest_eigen_ratio(sxx * inv - mx * mx, syy * inv - my * my, szz * inv - mz * mz,
+                                          sxy * inv - mx * my, sxz * inv - mx * mz, syz * inv - my * mz)  # fmt: skip
+            if offset <= split_offset and ratio >= planar_ratio:
+                st = NEUTRAL
+                speed = math.sqrt(v[i, 0] ** 2 + v[i, 1] ** 2 + v[i, 2] ** 2)
+                if offset < merge_offset and speed < merge_speed and cooldown[i] <= 0.0:
+                    st = MERGEABLE
+        if st != BOUNDARY and has_bucket:
+            phi, _, _, _ = rigid_sdf(px, py, pz, bucket_boxes, b_rot, b_trans)
+            if phi < bucket_reach:
+                st = BOUNDARY
+        status[i] = st
+
+
+@njit()
+def pair_for_merge(x, v, mass, n, status, nbr, count, max_mass, rel_speed, partner):
+    """Greedy, deterministic pairing of mergeable neighbours; returns the number of pairs.
+
+    Particles are visited in index order; each takes its nearest still-free mergeable
+    neighbour whose combined mass stays within ``max_mass`` and whose velocity differs by
+    less than ``rel_speed``. ``partner`` (>= n,) int64 gets the partner index or -1; the lower
+    index of a pair keeps the merged particle.
+    """
+    for i in range(n):
+        partner[i] = -1
+    pairs = 0
+    cap = nbr.shape[1]
+    for i in range(n):
+        if status[i] != MERGEABLE or partner[i] != -1:
+            continue
+        best = -1
+        best_d2 = 1e30
+        for a in range(min(count[i], cap)):
+            j = nbr[i, a]
+            if j >= n or status[j] != MERGEABLE or partner[j] != -1:
+                continue
+            if mass[i] + mass[j] > max_mass:
+                continue
+            dvx = v[i, 0] - v[j, 0]
+            dvy = v[i, 1] - v[j, 1]
+            dvz = v[i, 2] - v[j, 2]
+            if dvx * dvx + dvy * dvy + dvz * dvz >= rel_speed * rel_speed:
+                continue
+            d2 = (x[i, 0] - x[j, 0]) ** 2 + (x[i, 1] - x[j, 1]) ** 2 + (x[i, 2] - x[j, 2]) ** 2
+            if d2 < best_d2:
+                best_d2 = d2
+                best = j
+        if best >= 0:
+            partner[i] = best
+            partner[best] = i
+            pairs += 1
+    return pairs
+
+
+@njit()
+def merge_pairs(x, v, v_held, mass, inv_mass, radius, level, cooldown, n, partner, base_mass, cooldown_time,
+                removed):  # fmt: skip
+    """Merge each pair (paper Eq. 1) into its lower index; returns the count of removed rows.
+
+    m = m1 + m2; v = (m1 v1 + m2 v2) / m (also for the held-back velocity); r = cbrt(r1^3 + r2^3);
+    x = centre of mass. The higher index is listed in ``removed`` (ascending) for compaction.
+    """
+    k = 0
+    for i in range(n):
+        j = partner[i]
+        if j < 0 or j < i:
+            continue
+        m1 = mass[i]
+        m2 = mass[j]
+        m = m1 + m2
+        for a in range(3):
+            x[i, a] = (m1 * x[i, a] + m2 * x[j, a]) / m
+            v[i, a] = (m1 * v[i, a] + m2 * v[j, a]) / m
+            v_held[i, a] = (m1 * v_held[i, a] + m2 * v_held[j, a]) / m
+        mass[i] = m
+        inv_mass[i] = 1.0 / m
+        radius[i] = (radius[i] ** 3 + radius[j] ** 3) ** (1.0 / 3.0)
+        level[i] = np.int8(round(math.log2(m / base_mass)))
+        cooldown[i] = cooldown_time
+        removed[k] = j
+        k += 1
+    removed[:k].sort()
+    return k
+
+
+@njit()
+def compact(arrays3, arrays1, flags, level, n, removed, k):
+    """Remove rows ``removed[:k]`` (ascending) by moving the last live rows in; returns the new n.
+
+    ``arrays3`` is a tuple of (capacity, 3) arrays, ``arrays1`` of (capacity,) float arrays.
+    """
+    for t in range(k - 1, -1, -1):
+        r = removed[t]
+        last = n - 1
+        if r != last:
+            for arr in arrays3:
+                for a in range(3):
+                    arr[r, a] = arr[last, a]
+            for arr1 in arrays1:
+                arr1[r] = arr1[last]
+            flags[r] = flags[last]
+            level[r] = level[last]
+        n -= 1
+    return n
+
+
+@njit()
+def split_particles(x, v, v_held, mass, inv_mass, radius, level, cooldown, flags, n, status, base_mass,
+                    directions, cooldown_time, capacity):  # fmt: skip
+    """Split every boundary particle heavier than the base mass in two (paper Eq. 2).
+
+    Children get m / 2, radius r / cbrt(2) and the parent's velocity (momentum and kinetic
+    energy conserved), placed at x +- r_c u along the unit vector ``directions[i]`` drawn by
+    the caller. The second child is appended. Returns the new live count, or -1 (nothing
+    written) if the children would not fit in ``capacity``.
+    """
+    need = 0
+    for i in range(n):
+        if status[i] == BOUNDARY and mass[i] > base_mass * 1.0000001 and cooldown[i] <= 0.0:
+            need += 1
+    if n + need > capacity:
+        return -1
+    m_new = n
+    for i in range(n):
+        if not (status[i] == BOUNDARY and mass[i] > base_mass * 1.0000001 and cooldown[i] <= 0.0):
+            continue
+        half = 0.5 * mass[i]
+        rc = radius[i] / 2.0 ** (1.0 / 3.0)
+        c = m_new
+        for a in range(3):
+            off = rc * directions[i, a]
+            x[c, a] = x[i, a] - off
+            x[i, a] = x[i, a] + off
+            v[c, a] = v[i, a]
+            v_held[c, a] = v_held[i, a]
+        for idx in (i, c):
+            mass[idx] = half
+            inv_mass[idx] = 1.0 / half
+            radius[idx] = rc
+            level[idx] = np.int8(max(round(math.log2(half / base_mass)), 0))
+            cooldown[idx] = cooldown_time
+            flags[idx] = flags[i]
+        m_new += 1
+    return m_new

@@ -1,0 +1,95 @@
+"""Merge and split rules (paper Eq. 1 and 2) and their bookkeeping inside the fixed capacity."""
+
+import numpy as np
+import pytest
+
+import sim
+from sim.kernels.adaptivity import BOUNDARY, MERGEABLE, compact, merge_pairs, split_particles
+from sim.state import ParticleState
+
+
+def _state(masses, velocities, radii):
+    k = len(masses)
+    s = ParticleState(2 * k)
+    rng = np.random.default_rng(0)
+    s.add(rng.random((k, 3)), np.asarray(velocities, float), np.asarray(masses, float), np.asarray(radii, float))
+    return s
+
+
+def test_merge_conserves_mass_momentum_and_volume():
+    s = _state([1.0, 3.0], [[1.0, 2.0, -1.0], [0.5, -1.0, 2.0]], [0.1, 0.2])
+    mass0, mom0 = s.mass[:2].sum(), s.mass[:2] @ s.v[:2]
+    com0 = s.mass[:2] @ s.x[:2] / mass0
+    vol0 = (s.radius[:2] ** 3).sum()
+    partner = np.array([1, 0, -1, -1])
+    removed = np.zeros(4, dtype=np.int64)
+    k = merge_pairs(s.x, s.v, s.v_held, s.mass, s.inv_mass, s.radius, s.level, s.cooldown, 2, partner, 1.0, 0.3,
+                    removed)  # fmt: skip
+    n = compact((s.x, s.v, s.v_held), (s.mass, s.inv_mass, s.radius, s.cooldown), s.flags, s.level, 2, removed, k)
+    assert n == 1
+    np.testing.assert_allclose(s.mass[0], mass0, rtol=1e-12)
+    np.testing.assert_allclose(s.mass[0] * s.v[0], mom0, rtol=1e-12)
+    np.testing.assert_allclose(s.x[0], com0, rtol=1e-12)
+    np.testing.assert_allclose(s.radius[0] ** 3, vol0, rtol=1e-12)
+    assert s.level[0] == 2
+
+
+def test_split_conserves_mass_momentum_energy_and_appends_one_child():
+    s = _state([2.0, 1.0], [[1.0, -2.0, 0.5], [0.0, 0.0, 0.0]], [0.126, 0.1])
+    mass0, mom0 = s.mass[:2].sum(), s.mass[:2] @ s.v[:2]
+    ke0 = 0.5 * s.mass[:2] @ (s.v[:2] ** 2).sum(1)
+    status = np.array([BOUNDARY, BOUNDARY, 0, 0], dtype=np.int8)
+    u = np.zeros((4, 3))
+    u[0] = [0.0, 0.6, 0.8]
+    n = split_particles(s.x, s.v, s.v_held, s.mass, s.inv_mass, s.radius, s.level, s.cooldown, s.flags, 2, status,
+                        1.0, u, 0.3, s.capacity)  # fmt: skip
+    assert n == 3  # only the heavy particle splits
+    np.testing.assert_allclose(s.mass[:3].sum(), mass0, rtol=1e-12)
+    np.testing.assert_allclose(s.mass[:3] @ s.v[:3], mom0, rtol=1e-12)
+    np.testing.assert_allclose(0.5 * s.mass[:3] @ (s.v[:3] ** 2).sum(1), ke0, rtol=1e-12)
+    np.testing.assert_allclose(s.radius[0], 0.126 / 2 ** (1 / 3), rtol=1e-12)
+    np.testing.assert_allclose(np.linalg.norm(s.x[0] - s.x[2]), 2 * s.radius[0], rtol=1e-12)
+
+
+def test_split_overflow_reports_without_writing():
+    s = _state([2.0, 2.0], [[0, 0, 0], [0, 0, 0]], [0.1, 0.1])
+    before = s.x.copy()
+    status = np.array([BOUNDARY, BOUNDARY, 0, 0], dtype=np.int8)
+    n = split_particles(s.x, s.v, s.v_held, s.mass, s.inv_mass, s.radius, s.level, s.cooldown, s.flags, 2, status,
+                        1.0, np.ones((4, 3)) / np.sqrt(3), 0.3, 3)  # fmt: skip
+    assert n == -1
+    np.testing.assert_array_equal(s.x, before)
+    assert MERGEABLE != BOUNDARY
+
+
+@pytest.mark.parametrize("name", sim.scenes.NAMES)
+def test_adaptive_run_conserves_mass_and_momentum_bookkeeping_and_reduces_count(name):
+    s = sim.scenes.build(name, adaptive=True, scale=0.2, hr_per_lr=0)
+    m0, n0 = s.stats()["total_mass"], s.lr.n
+    merges = 0
+    for _ in range(90):
+        s.step(1)
+        st = s.stats()
+        merges += st["n_merges"]
+        assert st["total_mass"] == pytest.approx(m0, rel=1e-12)
+        assert sum(st["n_lr_per_level"].values()) == s.lr.n
+        assert np.all(s.lr.x[:, 2] - s.lr.radius >= -1e-12)
+    assert merges > 0 and s.lr.n < n0
+
+
+def test_adaptive_mode_is_deterministic_across_threads(threads):
+    runs = []
+    for k in (1, 2):
+        threads(k)
+        s = sim.scenes.build("compact_box", adaptive=True, seed=2, scale=0.1, hr_per_lr=0)
+        s.step(40)
+        runs.append((s.lr.n, s.lr.x.copy()))
+    assert runs[0][0] == runs[1][0]
+    np.testing.assert_array_equal(runs[0][1], runs[1][1])
+
+
+def test_adaptive_params_are_validated():
+    with pytest.raises(ValueError, match="adaptive_merge_offset"):
+        sim.SimParams(adaptive_merge_offset=0.9, adaptive_split_offset=0.5)
+    with pytest.raises(TypeError, match="adaptive"):
+        sim.SimParams(adaptive=1)
