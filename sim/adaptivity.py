@@ -1,10 +1,15 @@
 """Adaptive sampling (Gupta & Keyser): merge interior LR particles, split boundary ones.
 
 Once per frame :meth:`Adaptivity.apply` classifies the LR particles, splits boundary particles
-heavier than the base mass (paper Eq. 2), merges pairs of slow, co-moving interior particles
-(paper Eq. 1) and then runs one contact-only Jacobi iteration that moves positions only, so the
-overlaps the changes created shrink without any velocity being induced (no kinetic energy is
-injected). Everything happens inside the fixed capacity of the particle state.
+heavier than the base mass (paper Eq. 2) and merges pairs of slow, co-moving interior particles
+(paper Eq. 1). Merges and splits create overlaps. The solver must not push them apart the usual
+way, which would turn each overlap into velocity and inject kinetic energy. So for contacts of a
+particle that changed recently (within ``SimParams.adaptive_settle_time``) the main solve only
+forbids the overlap to grow beyond what it was at the start of the substep, and the
+pre-stabilization pass (contacts solved at the start positions, moving start and predicted
+positions together) removes it without creating any velocity: the paper's "subtract the
+velocity along the direction the overlap is resolved in", done exactly. Everything happens
+inside the fixed capacity of the particle state.
 """
 
 from __future__ import annotations
@@ -34,6 +39,7 @@ class Adaptivity:
         self.partner = np.zeros(cap, dtype=np.int64)
         self.removed = np.zeros(cap, dtype=np.int64)
         self.directions = np.zeros((cap, 3))
+
         self.n_merges = 0
         self.n_splits = 0
 
@@ -76,11 +82,12 @@ class Adaptivity:
                                self.partner)  # fmt: skip
         self.n_merges = 0
         if pairs:
-            k = merge_pairs(st.x, st.v, st.v_held, st.mass, st.inv_mass, st.radius, st.level, st.cooldown, n,
-                            self.partner, p.base_mass, p.adaptive_cooldown, self.removed)  # fmt: skip
-            st.n = n = compact((st.x, st.v, st.v_held), (st.mass, st.inv_mass, st.radius, st.cooldown), st.flags,
-                               st.level, n, self.removed, k)  # fmt: skip
+            k = merge_pairs(st.x, st.v, st.v_held, st.mass, st.inv_mass, st.radius, st.level, st.cooldown, st.flags,
+                            n, self.partner, p.base_mass, p.adaptive_cooldown, self.removed)  # fmt: skip
+            st.n = n = compact((st.x, st.v, st.v_held), (st.mass, st.inv_mass, st.radius, st.cooldown),
+                               st.flags, st.level, n, self.removed, k)  # fmt: skip
             self.n_merges = k
         if self.n_merges or self.n_splits:
-            s.relax_overlaps(p.adaptive_relax_iterations)
+            s.invalidate_neighbors()
+            s.project_positions()  # a grown or moved particle must not reach into a collider
 

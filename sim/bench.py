@@ -3,8 +3,11 @@
 Usage::
 
     python -m sim.bench --scene piling --frames 300 --json bench.json
+    python -m sim.bench --scene all --mode both --frames 300    # the paper's Table 1 layout
 
-The first frame (numba compilation or cache load) is excluded from the statistics.
+The first frame (numba compilation or cache load) is excluded from the statistics. With
+``--mode both`` the fixed and adaptive runs of a scene alternate frame by frame in one process,
+so both see the same machine load.
 """
 
 from __future__ import annotations
@@ -20,38 +23,83 @@ import numba
 from sim import PHASES, scenes
 
 
-def run(scene: str, frames: int, *, scale: float = 1.0, seed: int = 0, **overrides) -> dict:
-    """Build ``scene`` and time ``frames`` frames after one warm-up frame.
-
-    Returns:
-        dict with ``scene``, ``frames``, ``n_lr_mean``, ``mean_ms`` and ``median_ms`` per phase.
-    """
-    sim = scenes.build(scene, seed=seed, scale=scale, **overrides)
-    sim.step(1)
-    samples = {k: [] for k in PHASES}
-    counts = []
-    for _ in range(frames):
-        sim.step(1)
-        for k in PHASES:
-            samples[k].append(sim.timings_ms[k])
-        counts.append(sim.lr.n)
+def _stats(samples: dict[str, list[float]], counts: list[int], hr: list[int]) -> dict:
     return {
-        "scene": scene,
-        "frames": frames,
-        "scale": scale,
         "n_lr_mean": statistics.fmean(counts),
+        "n_hr": hr[-1] if hr else 0,
         "mean_ms": {k: statistics.fmean(v) for k, v in samples.items()},
         "median_ms": {k: statistics.median(v) for k, v in samples.items()},
-        "neighbor_builds": sim.n_neighbor_builds,
-        "threads": numba.get_num_threads(),
-        "cpu": platform.processor() or platform.machine(),
     }
+
+
+def run(scene: str, frames: int, *, scale: float = 1.0, seed: int = 0, modes=("fixed",), **overrides) -> dict:
+    """Build ``scene`` once per mode and time ``frames`` frames after one warm-up frame.
+
+    The modes' frames alternate (fixed frame, adaptive frame, ...) so they share machine load.
+
+    Returns:
+        dict with ``scene``, ``frames`` and, per mode, ``n_lr_mean``, ``mean_ms`` and
+        ``median_ms`` per phase (``lr_update``, ``hr_update``, ``neighbor_search``, ``total``).
+    """
+    sims = {m: scenes.build(scene, seed=seed, scale=scale, adaptive=(m == "adaptive"), **overrides) for m in modes}
+    for sim in sims.values():
+        sim.step(1)
+    samples = {m: {k: [] for k in PHASES} for m in modes}
+    counts = {m: [] for m in modes}
+    hr = {m: [] for m in modes}
+    for _ in range(frames):
+        for m, sim in sims.items():
+            sim.step(1)
+            for k in PHASES:
+                samples[m][k].append(sim.timings_ms[k])
+            counts[m].append(sim.lr.n)
+            hr[m].append(sim.stats()["n_hr"])
+    out = {"scene": scene, "frames": frames, "scale": scale, "threads": numba.get_num_threads(),
+           "cpu": platform.processor() or platform.machine()}  # fmt: skip
+    for m in modes:
+        out[m] = _stats(samples[m], counts[m], hr[m])
+    return out
+
+
+#: The paper's Table 1 (Ryzen 5900X, 12 cores): LR count and LR / HR / neighbour / total ms.
+PAPER = {
+    "piling": {"fixed": (6460, 13.29, 10.21, 24.18, 47.68), "adaptive": (3902, 6.46, 8.59, 21.66, 36.71)},
+    "compact_box": {"fixed": (5760, 14.59, 9.08, 25.52, 49.20), "adaptive": (2881, 7.068, 7.19, 22.49, 36.75)},
+    "excavator": {"fixed": (5760, 16.05, 11.39, 25.89, 53.33), "adaptive": (3544, 7.46, 9.32, 24.53, 41.30)},
+}
+
+
+def table(results: list[dict]) -> str:
+    """The paper's Table 1 layout for ``results`` of :func:`run` with both modes, ours beside the paper's."""
+    lines = [
+        "| scene | mode | LR (ours / paper) | HR | LR update ms | HR update ms | neighbour ms | total ms "
+        "| adaptive/fixed total (ours / paper) |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    for res in results:
+        paper = PAPER[res["scene"]]
+        for m in ("fixed", "adaptive"):
+            if m not in res:
+                continue
+            r, p = res[m], paper[m]
+            ms = r["mean_ms"]
+            ratio = ""
+            if m == "adaptive" and "fixed" in res:
+                ours = ms["total"] / res["fixed"]["mean_ms"]["total"]
+                ratio = f"{ours:.2f} / {p[4] / paper['fixed'][4]:.2f}"
+            lines.append(
+                f"| {res['scene']} | {m} | {r['n_lr_mean']:,.0f} / {p[0]:,} | {r['n_hr']:,} "
+                f"| {ms['lr_update']:.2f} / {p[1]} | {ms['hr_update']:.2f} / {p[2]} "
+                f"| {ms['neighbor_search']:.2f} / {p[3]} | {ms['total']:.2f} / {p[4]} | {ratio} |"
+            )
+    return "\n".join(lines)
 
 
 def main(argv: list[str] | None = None) -> int:
     """Command-line entry point."""
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--scene", choices=scenes.NAMES, default="piling")
+    ap.add_argument("--scene", choices=(*scenes.NAMES, "all"), default="piling")
+    ap.add_argument("--mode", choices=("fixed", "adaptive", "both"), default="fixed")
     ap.add_argument("--frames", type=int, default=300)
     ap.add_argument("--scale", type=float, default=1.0)
     ap.add_argument("--seed", type=int, default=0)
@@ -59,9 +107,14 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     if args.frames < 1:
         ap.error("--frames must be positive")
-    result = run(args.scene, args.frames, scale=args.scale, seed=args.seed)
+    modes = ("fixed", "adaptive") if args.mode == "both" else (args.mode,)
+    names = scenes.NAMES if args.scene == "all" else (args.scene,)
+    results = [run(name, args.frames, scale=args.scale, seed=args.seed, modes=modes) for name in names]
+    result = results[0] if len(results) == 1 else {"results": results}
     text = json.dumps(result, indent=2)
     print(text)
+    if args.mode == "both":
+        print(table(results))
     if args.json:
         with open(args.json, "w") as fh:
             fh.write(text + "\n")

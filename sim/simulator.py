@@ -189,19 +189,23 @@ class Simulator:
             self._rebuild_neighbors(s.x_pred)
         t_ns = time.perf_counter() - t0
         g = self.grid
-        common = (s.radius, s.inv_mass, g.nbr, g.count)
+        common = (s.radius, s.inv_mass, g.nbr, g.count, s.cooldown)
+        # contacts of recently merged or split particles may keep their start overlap in the main
+        # solve; pre-stabilization removes it without velocity (see sim.adaptivity)
+        adaptive = self.adaptivity is not None
+        recent = p.adaptive_cooldown - p.adaptive_settle_time if adaptive else np.inf
         colliders = (self.domain_lo, self.domain_hi, p.boundary_friction_static, p.boundary_friction_kinetic,
                      self.obstacles, has_bucket, self._bucket_boxes)  # fmt: skip
         acc = (self._pair_n, self._pair_t)
         wall_acc = (self._wall_n, self._wall_t)
-        for _ in range(p.stabilization_iterations):
+        for _ in range(max(p.stabilization_iterations, 1 if adaptive else 0)):
             # contacts evaluated at the start positions; both start and predicted positions move
-            jacobi_pass(s.x_prev, s.x_prev, n, *common, False, 0.0, 0.0, 1.0, False, *acc, *colliders,
+            jacobi_pass(s.x_prev, s.x_prev, n, *common, np.inf, False, 0.0, 0.0, 1.0, False, *acc, *colliders,
                         rot0, tr0, self._eye, self._zero3, 0.0, 0.0, *wall_acc, True, s.x_pred,
                         s.correction)  # fmt: skip
             s.x_prev, s.correction = s.correction, s.x_prev
         for it in range(p.iterations):
-            jacobi_pass(s.x_pred, s.x_prev, n, *common, True, p.friction_static, p.friction_kinetic,
+            jacobi_pass(s.x_pred, s.x_prev, n, *common, recent, True, p.friction_static, p.friction_kinetic,
                         p.relaxation, it == 0, *acc, *colliders, rot1, tr1, mrot, mtr,
                         p.bucket_friction_static, p.bucket_friction_kinetic, *wall_acc, False, s.x_pred,
                         s.correction)  # fmt: skip
@@ -226,24 +230,13 @@ class Simulator:
         self._grid_dirty = False
         self.n_neighbor_builds += 1
 
-    def relax_overlaps(self, iterations: int = 1) -> None:
-        """Contact-only Jacobi iterations on the end-of-frame positions, moving positions only.
-
-        Used after merges and splits: the overlaps they created shrink while velocities stay
-        as they are, so no kinetic energy is induced.
-        """
-        s, n = self.state, self.state.n
-        self._rebuild_neighbors(s.x)
-        b = self.bucket
+    def project_positions(self) -> None:
+        """Push the particle positions out of the colliders (positions only, velocities kept)."""
+        s, b = self.state, self.bucket
         has_bucket = b is not None
-        rot = b.rotation if has_bucket else self._eye
-        trans = b.position if has_bucket else self._zero3
-        for _ in range(iterations):
-            jacobi_pass(s.x, s.x, n, s.radius, s.inv_mass, self.grid.nbr, self.grid.count, False, 0.0, 0.0,
-                        self.params.relaxation, False, self._pair_n, self._pair_t, self.domain_lo, self.domain_hi,
-                        0.0, 0.0, self.obstacles, has_bucket, self._bucket_boxes, rot, trans, self._eye,
-                        self._zero3, 0.0, 0.0, self._wall_n, self._wall_t, False, s.x, s.correction)  # fmt: skip
-            s.x[:n] = s.correction[:n]
+        project_colliders(s.x, s.n, s.radius, self.domain_lo, self.domain_hi, self.obstacles, has_bucket,
+                          self._bucket_boxes, b.rotation if has_bucket else self._eye,
+                          b.position if has_bucket else self._zero3, self._wall_n, self._wall_t)  # fmt: skip
 
     # ------------------------------------------------------------------ diagnostics
     def kinetic_energy(self) -> float:

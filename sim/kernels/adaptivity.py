@@ -184,12 +184,13 @@ def pair_for_merge(x, v, mass, n, status, nbr, count, max_mass, rel_speed, partn
 
 
 @njit()
-def merge_pairs(x, v, v_held, mass, inv_mass, radius, level, cooldown, n, partner, base_mass, cooldown_time,
-                removed):  # fmt: skip
+def merge_pairs(x, v, v_held, mass, inv_mass, radius, level, cooldown, flags, n, partner, base_mass,
+                cooldown_time, removed):  # fmt: skip
     """Merge each pair (paper Eq. 1) into its lower index; returns the count of removed rows.
 
     m = m1 + m2; v = (m1 v1 + m2 v2) / m (also for the held-back velocity); r = cbrt(r1^3 + r2^3);
-    x = centre of mass. The higher index is listed in ``removed`` (ascending) for compaction.
+    x = centre of mass. The higher index is listed in ``removed`` (ascending) for compaction;
+    the merged particle's cool-down restarts.
     """
     k = 0
     for i in range(n):
@@ -242,8 +243,8 @@ def split_particles(x, v, v_held, mass, inv_mass, radius, level, cooldown, flags
 
     Children get m / 2, radius r / cbrt(2) and the parent's velocity (momentum and kinetic
     energy conserved), placed at x +- r_c u along the unit vector ``directions[i]`` drawn by
-    the caller. The second child is appended. Returns the new live count, or -1 (nothing
-    written) if the children would not fit in ``capacity``.
+    the caller. The second child is appended; both restart their cool-down. Returns the new
+    live count, or -1 (nothing written) if the children would not fit in ``capacity``.
     """
     need = 0
     for i in range(n):

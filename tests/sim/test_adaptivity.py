@@ -23,8 +23,8 @@ def test_merge_conserves_mass_momentum_and_volume():
     vol0 = (s.radius[:2] ** 3).sum()
     partner = np.array([1, 0, -1, -1])
     removed = np.zeros(4, dtype=np.int64)
-    k = merge_pairs(s.x, s.v, s.v_held, s.mass, s.inv_mass, s.radius, s.level, s.cooldown, 2, partner, 1.0, 0.3,
-                    removed)  # fmt: skip
+    k = merge_pairs(s.x, s.v, s.v_held, s.mass, s.inv_mass, s.radius, s.level, s.cooldown, s.flags, 2, partner,
+                    1.0, 0.3, removed)  # fmt: skip
     n = compact((s.x, s.v, s.v_held), (s.mass, s.inv_mass, s.radius, s.cooldown), s.flags, s.level, 2, removed, k)
     assert n == 1
     np.testing.assert_allclose(s.mass[0], mass0, rtol=1e-12)
