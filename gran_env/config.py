@@ -1,0 +1,122 @@
+"""Typed, validated configuration of the excavation environments, with named presets."""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+from typing import Literal
+
+from sim.params import _f, _i, validate_fields
+
+PRESETS: dict[str, dict] = {
+    # small and quick: for training (about 1,000 LR particles, 8 HR grains each)
+    "fast": {},
+    # the paper's excavator demo scale: 5,760 LR particles and 115,200 HR grains
+    "paper": {"scale": 1.0, "hr_per_lr": 20},
+}
+
+
+@dataclass(frozen=True)
+class ExcavationConfig:
+    """Configuration of :class:`gran_env.excavation_env.ExcavationEnv`.
+
+    Lengths in metres, times in seconds, masses in kilograms. Every value is validated at
+    construction; a bad value raises ``ValueError`` naming the field, the value and the range.
+    Unknown keys given to :meth:`from_dict` raise ``ValueError`` listing the valid ones.
+    """
+
+    # --- site ---------------------------------------------------------------------------------
+    scale: float = _f(0.17, 0.01, 1.0)
+    """Particle-count factor of the site: 1.0 is the paper's 5,760-particle excavator bed."""
+    hr_per_lr: int = _i(8, 1, 64)
+    """HR grains per LR particle (the heightmap is built from them)."""
+    adaptive: bool = field(default=False)
+    """Run the simulator in adaptive (merge / split) mode."""
+    mound_height: float = _f(0.3, 0.0, 1.0)
+    """Largest mound height as a fraction of the mean bed depth (random per episode)."""
+    friction_range: tuple[float, float] = (0.6, 0.9)
+    """Range of the soil's static friction coefficient drawn per episode (kinetic = 0.75 static)."""
+    density_range: tuple[float, float] = (1400.0, 1900.0)
+    """Range of the soil's particle density drawn per episode [kg/m^3]."""
+
+    # --- control -------------------------------------------------------------------------------
+    action_mode: Literal["planar", "spatial"] = "planar"
+    """``planar``: (vx, vz, pitch rate); ``spatial`` adds lateral vy: (vx, vy, vz, pitch rate)."""
+    control_dt: float = _f(0.1, 0.01, 1.0)
+    """Simulated time per env step [s]."""
+    frame_dt: float = _f(1.0 / 60.0, 0.001, 0.05)
+    """Simulator frame [s]; ``control_dt`` is rounded to whole frames."""
+    substeps: int = _i(3, 1, 16)
+    """PBD substeps per frame."""
+    max_speed: float = _f(0.6, 0.01, 1.0)
+    """Bucket speed at action magnitude 1 [m/s] (at most 1 m/s, the solver's tested limit)."""
+    max_pitch_rate: float = _f(1.2, 0.01, 5.0)
+    """Bucket pitch rate at action magnitude 1 [rad/s]."""
+
+    # --- observation ---------------------------------------------------------------------------
+    heightmap_size: int = _i(64, 36, 256)
+    """Heightmap side H = W in cells."""
+    heightmap_format: Literal["uint8", "float32"] = "uint8"
+    """``uint8``: a (1, H, W) image over [0, ``max_height``]; ``float32``: a flat (H * W,) vector [m]."""
+
+    # --- task ------------------------------------------------------------------------------------
+    target_loads: float = _f(2.0, 0.05, 20.0)
+    """Success when the dumped mass reaches this many nominal bucket loads."""
+    dump_weight: float = _f(10.0, 0.0, 1e3)
+    """Reward per target of mass newly dumped in the zone."""
+    carry_weight: float = _f(2.0, 0.0, 1e3)
+    """Reward per target of change in the mass carried in the bucket (shaping)."""
+    spill_weight: float = _f(5.0, 0.0, 1e3)
+    """Penalty per target of mass newly spilled (outside bin, bucket and zone)."""
+    effort_weight: float = _f(0.01, 0.0, 1e3)
+    """Penalty per step for the mean squared action."""
+    success_bonus: float = _f(10.0, 0.0, 1e4)
+    """Reward on the step the target is reached."""
+
+    # --- runtime ---------------------------------------------------------------------------------
+    num_threads: int = _i(0, 0, 256)
+    """Numba threads for this process (0 keeps the current setting); one per worker in vector envs."""
+
+    def __post_init__(self) -> None:
+        validate_fields(self)
+        if not isinstance(self.adaptive, bool):
+            raise ValueError(f"ExcavationConfig.adaptive must be a bool, got {self.adaptive!r}")
+        if self.action_mode not in ("planar", "spatial"):
+            raise ValueError(f"ExcavationConfig.action_mode = {self.action_mode!r}; allowed 'planar', 'spatial'")
+        if self.heightmap_format not in ("uint8", "float32"):
+            raise ValueError(
+                f"ExcavationConfig.heightmap_format = {self.heightmap_format!r}; allowed 'uint8', 'float32'"
+            )
+        for name, lo, hi in (("friction_range", 0.1, 2.0), ("density_range", 100.0, 1e4)):
+            value = getattr(self, name)
+            if (
+                not isinstance(value, (tuple, list))
+                or len(value) != 2
+                or not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in value)
+                or not lo <= value[0] <= value[1] <= hi
+            ):
+                raise ValueError(f"ExcavationConfig.{name} = {value!r}; expected (low, high) with {lo} <= low <= high <= {hi}")
+            object.__setattr__(self, name, (float(value[0]), float(value[1])))
+        if round(self.control_dt / self.frame_dt) < 1:
+            raise ValueError(f"ExcavationConfig.control_dt = {self.control_dt} is shorter than frame_dt")
+
+    @property
+    def frames_per_step(self) -> int:
+        """Simulator frames per env step."""
+        return max(1, round(self.control_dt / self.frame_dt))
+
+    @classmethod
+    def from_dict(cls, values: dict | None = None, preset: str | None = None) -> ExcavationConfig:
+        """Build from a preset name and a dict of overrides; unknown keys raise ``ValueError``."""
+        merged = {}
+        if preset is not None:
+            if preset not in PRESETS:
+                raise ValueError(f"unknown preset {preset!r}; valid presets: {', '.join(PRESETS)}")
+            merged.update(PRESETS[preset])
+        values = dict(values or {})
+        valid = {f.name for f in dataclasses.fields(cls)}
+        unknown = sorted(set(values) - valid)
+        if unknown:
+            raise ValueError(f"unknown config key(s) {unknown}; valid keys: {', '.join(sorted(valid))}")
+        merged.update(values)
+        return cls(**merged)

@@ -1,0 +1,357 @@
+"""``GranEnv/Excavate-v0``: dig soil with a bucket and dump it into a zone, seen as an HR heightmap."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from typing import Any
+
+import gymnasium as gym
+import numba
+import numpy as np
+from gymnasium import spaces
+from gymnasium.utils import EzPickle
+
+import sim
+from gran_env.config import ExcavationConfig
+from gran_env.render import render_site
+from gran_env.site import Layout, Workspace, build_site
+from gran_env.tasks import DumpTask, Task
+
+#: Length of the bucket observation vector.
+BUCKET_OBS = 11
+
+
+class ExcavationEnv(gym.Env, EzPickle):
+    """Excavate soil from a bin and dump it into a truck bed, on a granular PBD simulator.
+
+    ## Description
+    A bed of granular soil (position-based-dynamics sand with Coulomb friction, ``sim``) lies
+    in a bin. Beyond a divider wall is a dump zone. The agent moves a kinematic excavator
+    bucket (an open box): it must fill it, lift it over the divider and tip the soil into the
+    zone. Terrain (two random mounds, gentle noise) and soil (friction, density) are drawn
+    from the seed at every reset.
+
+    ## Action Space
+    ``Box(-1, 1, (3,), float32)`` (``action_mode="planar"``) or ``(4,)`` (``"spatial"``):
+
+    | Num | planar | spatial | scaled to |
+    |---|---|---|---|
+    | 0 | vx | vx | ``max_speed`` m/s (0.6) |
+    | 1 | vz | vy | ``max_speed`` m/s |
+    | 2 | pitch rate | vz | ``max_pitch_rate`` rad/s (1.2); planar: pitch rate |
+    | 3 | - | pitch rate | ``max_pitch_rate`` rad/s |
+
+    Out-of-range actions are clipped to [-1, 1]. The bucket stays inside a workspace: a motion that
+    would leave it is reduced (axes dropped in turn) or stopped. The plates keep one particle
+    diameter plus 5 mm from every fixed collider. Positive pitch curls the
+    bucket (opening up), negative tips it.
+
+    ## Observation Space
+    ``Dict`` with
+    - ``"heightmap"``: the site's surface from the HR grains, ``Box(0, 255, (1, H, W), uint8)``
+      over heights [0, ``max_height``] (H = W = ``heightmap_size``, 64), first image axis along
+      y, second along x; grains in the bucket's load and airborne grains are left out. With
+      ``heightmap_format="float32"``: ``Box(0, max_height, (H * W,), float32)`` in metres.
+    - ``"bucket"``: ``Box(-1, 1, (11,), float32)``:
+
+    | Num | meaning | scaled from |
+    |---|---|---|
+    | 0-2 | bucket origin x, y, z | workspace box to [-1, 1] |
+    | 3 | pitch | / 1.3 rad |
+    | 4-6 | velocity x, y, z | / max_speed |
+    | 7 | pitch rate | / max_pitch_rate |
+    | 8 | load: mass in bucket / nominal load | clipped to [0, 1] |
+    | 9 | dumped mass / target | clipped to [0, 1] |
+    | 10 | time left in the episode | 1 at reset, 0 at ``episode_steps`` |
+
+    ## Rewards
+    With T the target mass (``target_loads`` nominal bucket loads):
+    ``r = dump_weight * d(dumped) / T + carry_weight * d(in_bucket) / T
+    - spill_weight * d(spilled) / T - effort_weight * mean(a^2) + success_bonus * [target reached]``.
+    ``info["reward_terms"]`` holds every term; they sum to the reward.
+
+    ## Starting State
+    A close-packed bed cut at a random surface (at rest by construction), the bucket above the
+    bin's near end, level.
+
+    ## Episode End
+    ### Termination
+    The dumped mass reaches the target, or the simulation diverges (``info["diverged"]``).
+    ### Truncation
+    By ``TimeLimit`` after ``max_episode_steps`` (300 at registration).
+
+    ## Arguments
+    ``gymnasium.make("GranEnv/Excavate-v0", config={...}, preset="fast", render_mode=None)``;
+    keyword arguments that are config fields are accepted as well. See
+    :class:`gran_env.config.ExcavationConfig` for every field.
+
+    ## Version History
+    - v0: first version.
+    """
+
+    metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 10}
+
+    def __init__(self, config: ExcavationConfig | dict | None = None, preset: str | None = None,
+                 render_mode: str | None = None, task: Task | None = None, episode_steps: int = 300,
+                 **kwargs: Any) -> None:  # fmt: skip
+        EzPickle.__init__(self, config=config, preset=preset, render_mode=render_mode, task=task,
+                          episode_steps=episode_steps, **kwargs)  # fmt: skip
+        if isinstance(config, ExcavationConfig):
+            cfg = dataclasses.replace(config, **kwargs) if kwargs else config
+        elif config is None or isinstance(config, dict):
+            cfg = ExcavationConfig.from_dict({**(config or {}), **kwargs}, preset=preset)
+        else:
+            raise TypeError(f"config must be an ExcavationConfig, a dict or None, got {type(config).__name__}")
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(f"render_mode {render_mode!r} is not one of {self.metadata['render_modes']}")
+        if not isinstance(episode_steps, int) or episode_steps < 1:
+            raise ValueError(f"episode_steps must be a positive int, got {episode_steps!r}")
+        self.config = cfg
+        self.render_mode = render_mode
+        self.metadata = {**self.metadata, "render_fps": round(1.0 / (cfg.frames_per_step * cfg.frame_dt))}
+        self.task = task if task is not None else DumpTask()
+        self.episode_steps = episode_steps
+        if cfg.num_threads:
+            numba.set_num_threads(min(cfg.num_threads, numba.config.NUMBA_NUM_THREADS))
+        self.layout = Layout.for_scale(cfg.scale)
+        # plates keep one largest-particle diameter (plus 5 mm) from the floor, walls and divider,
+        # so no particle can be squeezed between the bucket and a fixed collider
+        r_max = sim.SimParams().radius * (sim.SimParams().adaptive_max_mass if cfg.adaptive else 1.0) ** (1 / 3)
+        self.workspace = Workspace(self.layout, clearance=2.0 * r_max + 0.005)
+        self._start_x = self.workspace.clearance + self.layout.bucket[3] + 0.02
+        n = cfg.heightmap_size
+        self._map_shape = (n, n)
+        if cfg.heightmap_format == "uint8":
+            hm_space = spaces.Box(0, 255, (1, n, n), np.uint8)
+        else:
+            hm_space = spaces.Box(0.0, self.layout.max_height, (n * n,), np.float32)
+        self.observation_space = spaces.Dict(
+            {"heightmap": hm_space, "bucket": spaces.Box(-1.0, 1.0, (BUCKET_OBS,), np.float32)}
+        )
+        self._spatial = cfg.action_mode == "spatial"
+        self.action_space = spaces.Box(-1.0, 1.0, (4 if self._spatial else 3,), np.float32)
+        self.sim: sim.Simulator | None = None
+        self._measured: dict | None = None
+        self._steps = 0
+        self._window = None
+        self._last_obs = None
+
+    # ------------------------------------------------------------------ gymnasium API
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        """Draw a new site from ``self.np_random`` and return ``(obs, info)``."""
+        super().reset(seed=seed)
+        cfg = self.config
+        rng = self.np_random
+        mu = float(rng.uniform(*cfg.friction_range))
+        params = sim.SimParams(
+            frame_dt=cfg.frame_dt, substeps=cfg.substeps, friction_static=mu, friction_kinetic=0.75 * mu,
+            density=float(rng.uniform(*cfg.density_range)), adaptive=cfg.adaptive,
+        )  # fmt: skip
+        site_rng = np.random.default_rng(rng.integers(2**63))
+        self.sim = build_site(self.layout, params, site_rng, cfg.mound_height, cfg.hr_per_lr, self._start_x)
+        b = self.sim.bucket
+        assert self.workspace.allows(b.position, b.pitch), "the start pose must lie in the workspace"
+        self.task.reset(self.sim, self.layout, cfg)
+        self._measured = self.task.measure(self.sim)
+        self._steps = 0
+        self._diverged = False
+        obs = self._get_obs()
+        info = self._get_info({})
+        if self.render_mode == "human":
+            self.render()
+        return obs, info
+
+    def step(self, action):
+        """Advance ``control_dt`` with the bucket moving as ``action`` says."""
+        if self.sim is None:
+            raise RuntimeError("call reset() before step()")
+        a = np.asarray(action, dtype=np.float64)
+        if a.shape != self.action_space.shape:
+            raise ValueError(f"action must have shape {self.action_space.shape}, got {a.shape}")
+        if not np.all(np.isfinite(a)):
+            raise ValueError(f"action must be finite, got {a.tolist()}")
+        if self._diverged:
+            gym.logger.warn("step() called after the simulation diverged; call reset()")
+        a = np.clip(a, -1.0, 1.0)
+        cfg = self.config
+        if self._spatial:
+            vel = np.array([a[0], a[1], a[2]]) * cfg.max_speed
+            rate = a[3] * cfg.max_pitch_rate
+        else:
+            vel = np.array([a[0], 0.0, a[1]]) * cfg.max_speed
+            rate = a[2] * cfg.max_pitch_rate
+        before = self._measured
+        b = self.sim.bucket
+        diverged = False
+        try:
+            for _ in range(cfg.frames_per_step):
+                v, r = self.workspace.limit(b.position, b.pitch, vel, rate, cfg.frame_dt)
+                b.set_velocity(v, r)
+                self.sim.step(1)
+            b.set_velocity(np.zeros(3), 0.0)
+        except sim.SimulationError:
+            diverged = True
+        self._steps += 1
+        if diverged:
+            self._diverged = True
+            obs = self._last_obs
+            terms = {"reward_dump": 0.0, "reward_carry": 0.0, "reward_spill": 0.0, "reward_effort": 0.0,
+                     "reward_success": 0.0}  # fmt: skip
+            info = self._get_info(terms)
+            info["diverged"] = True
+            return obs, 0.0, True, False, info
+        self._measured = self.task.measure(self.sim)
+        reward, terms = self.task.reward(before, self._measured, a)
+        terminated = self.task.success(self._measured)
+        obs = self._get_obs()
+        info = self._get_info(terms)
+        if self.render_mode == "human":
+            self.render()
+        return obs, float(reward), bool(terminated), False, info
+
+    def render(self):
+        """``rgb_array``: a (H, W, 3) uint8 picture; ``human``: show it in a window (pygame)."""
+        if self.render_mode is None:
+            gym.logger.warn("render() called without a render_mode; pass render_mode='rgb_array' or 'human'")
+            return None
+        if self.sim is None:
+            raise RuntimeError("call reset() before render()")
+        lay = self.layout
+        heights = self.sim.heightmap((0.0, 0.0, lay.domain_hi[0], lay.width), (128, 64))
+        frame = render_site(self.sim, lay, heights, self._get_info({}))
+        if self.render_mode == "rgb_array":
+            return frame
+        self._show(frame)
+        return None
+
+    def close(self) -> None:
+        """Close the window, if any; safe to call more than once."""
+        if self._window is not None:
+            import pygame
+
+            pygame.display.quit()
+            pygame.quit()
+            self._window = None
+
+    # ------------------------------------------------------------------ state
+    def get_state(self) -> dict[str, np.ndarray]:
+        """The full episode state as plain numpy arrays (no pickle): simulator, counters, generator."""
+        if self.sim is None:
+            raise RuntimeError("call reset() before get_state()")
+        state = {f"sim_{k}": np.asarray(v) for k, v in self.sim.snapshot().items()}
+        p = self.sim.params
+        state["soil"] = np.array([p.friction_static, p.density])
+        state["steps"] = np.array(self._steps, dtype=np.int64)
+        state["diverged"] = np.array(self._diverged)
+        bg = self.np_random.bit_generator.state
+        state["np_random"] = np.array([str(bg["state"]["state"]), str(bg["state"]["inc"]),
+                                       str(bg["has_uint32"]), str(bg["uinteger"])])  # fmt: skip
+        return state
+
+    def set_state(self, state: dict[str, np.ndarray]) -> None:
+        """Restore :meth:`get_state` output; a corrupt or mismatched state raises ``ValueError``."""
+        if not isinstance(state, dict):
+            raise ValueError("set_state() expects the dict returned by get_state()")
+        for key in ("soil", "steps", "diverged", "np_random"):
+            if key not in state:
+                raise ValueError(f"set_state(): missing {key!r}")
+        soil = np.asarray(state["soil"], dtype=np.float64)
+        if soil.shape != (2,) or not np.all(np.isfinite(soil)):
+            raise ValueError("set_state(): 'soil' must be (friction, density)")
+        cfg = self.config
+        try:
+            params = sim.SimParams(frame_dt=cfg.frame_dt, substeps=cfg.substeps, friction_static=float(soil[0]),
+                                   friction_kinetic=0.75 * float(soil[0]), density=float(soil[1]),
+                                   adaptive=cfg.adaptive)  # fmt: skip
+        except (TypeError, ValueError) as err:
+            raise ValueError(f"set_state(): bad soil parameters: {err}") from err
+        snap = {k[4:]: v for k, v in state.items() if k.startswith("sim_")}
+        n = int(np.asarray(snap.get("lr_n", -1)))
+        if n < 1:
+            raise ValueError("set_state(): missing or empty particle state")
+        rng = np.random.default_rng(0)
+        site = build_site(self.layout, params, rng, 0.0, cfg.hr_per_lr, self._start_x)
+        # rebuild a simulator of the snapshot's size, then restore the snapshot into it
+        target = sim.Simulator(params, domain_lo=site.domain_lo, domain_hi=site.domain_hi,
+                               capacity=max(2 * n, n + 1), obstacles=site.obstacles, bucket=site.bucket,
+                               max_radius=site.max_radius)  # fmt: skip
+        hr_x = np.asarray(snap.get("hr_x", np.zeros((0, 3))))
+        per_lr = max(1, hr_x.shape[0] // max(n, 1)) if hr_x.ndim == 2 else 1
+        target.add_particles(np.asarray(snap["lr_x"], dtype=np.float64)[:n] if np.ndim(snap["lr_x"]) == 2 else
+                             np.zeros((n, 3)))  # fmt: skip
+        target.hr = sim.upsample.HRParticles(target, per_lr, rng)
+        try:
+            target.restore(snap)
+            bg = self.np_random.bit_generator.state
+            words = [str(w) for w in np.asarray(state["np_random"]).tolist()]
+            bg["state"]["state"], bg["state"]["inc"] = int(words[0]), int(words[1])
+            bg["has_uint32"], bg["uinteger"] = int(words[2]), int(words[3])
+        except (ValueError, KeyError, IndexError, TypeError) as err:
+            raise ValueError(f"set_state(): the state does not fit this env: {err}") from err
+        self.np_random.bit_generator.state = bg
+        self.sim = target
+        self.task.reset(self.sim, self.layout, cfg)
+        self._measured = self.task.measure(self.sim)
+        self._steps = int(np.asarray(state["steps"]))
+        self._diverged = bool(np.asarray(state["diverged"]))
+        self._last_obs = None
+
+    # ------------------------------------------------------------------ helpers
+    def _get_obs(self) -> dict[str, np.ndarray]:
+        cfg, lay, s = self.config, self.layout, self.sim
+        h = s.heightmap((0.0, 0.0, lay.domain_hi[0], lay.width), self._map_shape)
+        if not np.all(np.isfinite(h)):
+            raise sim.SimulationError("non-finite heightmap")
+        if cfg.heightmap_format == "uint8":
+            img = np.clip(h.T / lay.max_height * 255.0, 0, 255).astype(np.uint8)[None]
+        else:
+            img = np.clip(h.T, 0.0, lay.max_height).astype(np.float32).ravel()
+        b = s.bucket
+        ws = self.workspace
+        pos = 2.0 * (b.position - ws.lo) / (np.array([ws.hi[0], ws.hi[1], ws.z_max]) - ws.lo) - 1.0
+        m = self._measured
+        vec = np.concatenate([
+            pos,
+            [b.pitch / ws.pitch_limit],
+            b.velocity / cfg.max_speed,
+            [b.pitch_rate / cfg.max_pitch_rate],
+            [m["mass_in_bucket"] / self.task.nominal_load, m["mass_dumped"] / self.task.target,
+             1.0 - self._steps / self.episode_steps],
+        ])  # fmt: skip
+        obs = {"heightmap": img, "bucket": np.clip(vec, -1.0, 1.0).astype(np.float32)}
+        self._last_obs = obs
+        return obs
+
+    def _get_info(self, terms: dict) -> dict:
+        s = self.sim
+        info = dict(self._measured)
+        st = s.stats()
+        info.update(
+            target_mass=self.task.target,
+            success=self.task.success(self._measured),
+            n_lr=st["n_lr"],
+            n_hr=st["n_hr"],
+            timings_ms=st["timings_ms"],
+            reward_terms=dict(terms),
+            diverged=self._diverged,
+        )
+        return info
+
+    def _show(self, frame: np.ndarray) -> None:
+        try:
+            import pygame
+        except ImportError as err:
+            raise gym.error.DependencyNotInstalled(
+                'render_mode="human" needs pygame: pip install "gran-env[human]"'
+            ) from err
+        if self._window is None:
+            pygame.init()
+            pygame.display.init()
+            self._window = pygame.display.set_mode(frame.shape[1::-1])
+        surf = pygame.surfarray.make_surface(frame.transpose(1, 0, 2))
+        self._window.blit(surf, (0, 0))
+        pygame.event.pump()
+        pygame.display.flip()
+
+

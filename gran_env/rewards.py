@@ -1,0 +1,29 @@
+"""Reward terms as pure functions of measured quantities (testable without the simulator)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def dump_reward_terms(before: dict, after: dict, action: np.ndarray, target: float, dump_weight: float,
+                      carry_weight: float, spill_weight: float, effort_weight: float, success_bonus: float,
+                      reached: bool) -> dict[str, float]:  # fmt: skip
+    """Terms of the dump task's step reward (their sum is the reward).
+
+    With masses normalised by the target mass T:
+
+    - ``reward_dump`` = dump_weight * (dumped' - dumped) / T
+    - ``reward_carry`` = carry_weight * (in_bucket' - in_bucket) / T (shaping: what is lifted
+      and then dumped nets zero, so the dump term is what pays in the end)
+    - ``reward_spill`` = -spill_weight * (spilled' - spilled) / T
+    - ``reward_effort`` = -effort_weight * mean(action^2)
+    - ``reward_success`` = success_bonus on the step the target is first reached
+    """
+    inv = 1.0 / target
+    return {
+        "reward_dump": dump_weight * (after["mass_dumped"] - before["mass_dumped"]) * inv,
+        "reward_carry": carry_weight * (after["mass_in_bucket"] - before["mass_in_bucket"]) * inv,
+        "reward_spill": -spill_weight * (after["mass_spilled"] - before["mass_spilled"]) * inv,
+        "reward_effort": -effort_weight * float(np.mean(np.square(action))),
+        "reward_success": success_bonus if reached else 0.0,
+    }

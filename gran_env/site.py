@@ -1,0 +1,154 @@
+"""The excavation site: a soil bed in a bin, a divider wall, a dump zone, and the bucket workspace."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+import sim
+from sim.lattice import close_packing
+
+
+@dataclass(frozen=True)
+class Layout:
+    """Geometry of a site [m] for a given ``scale`` (lengths shrink with its cube root).
+
+    Attributes:
+        bin_x: (0, x) extent of the soil bin. divider_x: x extent of the divider wall.
+        divider_height: its height. zone_x, zone_y: footprint of the dump zone (truck bed).
+        width: site width along y. bed_depth: mean soil depth. domain_hi: container corner.
+        bucket: (length, width, height, thickness) of the bucket.
+        max_height: top of the observed height range.
+    """
+
+    bin_x: tuple[float, float]
+    divider_x: tuple[float, float]
+    divider_height: float
+    zone_x: tuple[float, float]
+    zone_y: tuple[float, float]
+    width: float
+    bed_depth: float
+    domain_hi: tuple[float, float, float]
+    bucket: tuple[float, float, float, float]
+    max_height: float
+
+    @classmethod
+    def for_scale(cls, scale: float) -> Layout:
+        """The layout of a site whose bed holds about ``scale`` times 5,760 LR particles."""
+        c = scale ** (1.0 / 3.0)
+        bin_len, width, depth = 1.2 * c, 1.2 * c, 0.37 * c
+        d0, d1 = bin_len, bin_len + 0.05
+        zone = (d1 + 0.1 * c, d1 + 0.7 * c)
+        x_end = d1 + 0.8 * c
+        return cls(
+            bin_x=(0.0, bin_len),
+            divider_x=(d0, d1),
+            divider_height=depth + 0.1 * c,
+            zone_x=zone,
+            zone_y=(0.1 * width, 0.9 * width),
+            width=width,
+            bed_depth=depth,
+            domain_hi=(x_end, width, 1.5 * c + 0.5),
+            bucket=(0.3 * c, 0.4 * c, 0.25 * c, 0.02),
+            max_height=depth * 2.5,
+        )
+
+
+def terrain_heights(layout: Layout, rng: np.random.Generator, mound_height: float, x, y) -> np.ndarray:
+    """Random soil surface: the mean depth plus two Gaussian mounds and gentle noise [m]."""
+    h = np.full(np.shape(x), layout.bed_depth)
+    lo, hi = layout.bin_x
+    for _ in range(2):
+        cx, cy = rng.uniform(lo, hi), rng.uniform(0.0, layout.width)
+        amp = rng.uniform(-0.5, 1.0) * mound_height * layout.bed_depth
+        sigma = rng.uniform(0.15, 0.3) * (hi - lo)
+        h = h + amp * np.exp(-((x - cx) ** 2 + (y - cy) ** 2) / (2 * sigma**2))
+    k = rng.uniform(2.0, 4.0) * 2 * math.pi / (hi - lo)
+    phase = rng.uniform(0, 2 * math.pi, 2)
+    h = h + 0.04 * layout.bed_depth * np.sin(k * x + phase[0]) * np.sin(k * y + phase[1])
+    return np.clip(h, 0.3 * layout.bed_depth, 2.0 * layout.bed_depth)
+
+
+def build_site(layout: Layout, params: sim.SimParams, rng: np.random.Generator, mound_height: float,
+               hr_per_lr: int, start_x: float = 0.1) -> sim.Simulator:  # fmt: skip
+    """A settled-by-construction site: close-packed soil under a random surface, and the bucket.
+
+    The bed is a hexagonal close packing cut at the random surface, so it starts at rest (no
+    settling by simulation is needed). The bucket starts level above the bed at x = ``start_x``.
+    """
+    r = params.radius
+    lattice = close_packing([layout.bin_x[0], 0.0, 0.0], [layout.bin_x[1], layout.width, 2.5 * layout.bed_depth], r)
+    h = terrain_heights(layout, rng, mound_height, lattice[:, 0], lattice[:, 1])
+    x = lattice[lattice[:, 2] + r <= h]
+    d0, d1 = layout.divider_x
+    divider = np.array([[(d0 + d1) / 2, layout.width / 2, layout.divider_height / 2,
+                         (d1 - d0) / 2, layout.width / 2, layout.divider_height / 2]])  # fmt: skip
+    length, width, height, thickness = layout.bucket
+    bucket = sim.Bucket(length, width, height, thickness,
+                        position=(start_x, layout.width / 2, float(h.max()) + 0.1), pitch=0.0)  # fmt: skip
+    max_radius = r * (params.adaptive_max_mass if params.adaptive else 1.0) ** (1.0 / 3.0)
+    s = sim.Simulator(params, domain_lo=np.zeros(3), domain_hi=np.array(layout.domain_hi), capacity=2 * len(x),
+                      obstacles=divider, bucket=bucket, max_radius=max_radius)  # fmt: skip
+    s.rng = rng
+    s.add_particles(x)
+    s.enable_hr(hr_per_lr)
+    return s
+
+
+class Workspace:
+    """Where the bucket may go: its plates keep a clearance from the floor, walls and divider.
+
+    Args:
+        layout: the site layout. clearance: minimum distance of any plate corner [m].
+        pitch_limit: largest |pitch| [rad].
+    """
+
+    def __init__(self, layout: Layout, clearance: float, pitch_limit: float = 1.3) -> None:
+        self.layout = layout
+        self.clearance = clearance
+        self.pitch_limit = pitch_limit
+        length, width, height, t = layout.bucket
+        hw = width / 2 + t
+        xs, zs = (-t, length), (-t, height)
+        self._corners = np.array([[x, y, z] for x in xs for y in (-hw, hw) for z in zs])
+        self.lo = np.array([0.0, 0.0, 0.0])
+        self.hi = np.array(layout.domain_hi)
+        self.z_max = layout.max_height + height
+
+    def corners(self, position: np.ndarray, pitch: float) -> np.ndarray:
+        """World positions of the bucket's 8 outer corners, (8, 3) [m]."""
+        return self._corners @ sim.bucket.pitch_rotation(pitch).T + position
+
+    def allows(self, position: np.ndarray, pitch: float) -> bool:
+        """Whether the bucket at this pose keeps its clearance everywhere."""
+        if abs(pitch) > self.pitch_limit or position[2] > self.z_max:
+            return False
+        c = self.corners(position, pitch)
+        m = self.clearance
+        if np.any(c[:, :2] < self.lo[:2] + m) or np.any(c[:, :2] > self.hi[:2] - m) or np.any(c[:, 2] < m):
+            return False
+        d0, d1 = self.layout.divider_x
+        lo_x, hi_x = c[:, 0].min(), c[:, 0].max()
+        if hi_x > d0 - m and lo_x < d1 + m and c[:, 2].min() < self.layout.divider_height + m:
+            return False
+        return True
+
+    def limit(self, position, pitch, velocity, pitch_rate, dt) -> tuple[np.ndarray, float]:
+        """The commanded motion, or its largest allowed part (axes dropped in turn), for ``dt``."""
+        velocity = np.asarray(velocity, dtype=np.float64)
+        options = [(velocity, pitch_rate)]
+        for drop in ((3,), (0,), (2,), (1,), (0, 3), (2, 3), (0, 2), (0, 1, 2)):
+            v = velocity.copy()
+            rate = pitch_rate
+            for axis in drop:
+                if axis == 3:
+                    rate = 0.0
+                else:
+                    v[axis] = 0.0
+            options.append((v, rate))
+        for v, rate in options:
+            if self.allows(position + dt * v, pitch + dt * rate):
+                return v, rate
+        return np.zeros(3), 0.0
