@@ -95,7 +95,9 @@ class ExcavationConfig:
                 or not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in value)
                 or not lo <= value[0] <= value[1] <= hi
             ):
-                raise ValueError(f"ExcavationConfig.{name} = {value!r}; expected (low, high) with {lo} <= low <= high <= {hi}")
+                raise ValueError(
+                    f"ExcavationConfig.{name} = {value!r}; expected (low, high) with {lo} <= low <= high <= {hi}"
+                )
             object.__setattr__(self, name, (float(value[0]), float(value[1])))
         if round(self.control_dt / self.frame_dt) < 1:
             raise ValueError(f"ExcavationConfig.control_dt = {self.control_dt} is shorter than frame_dt")
