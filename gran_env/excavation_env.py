@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Mapping
 from typing import Any
 
 import gymnasium as gym
@@ -19,6 +20,36 @@ from gran_env.tasks import DumpTask, Task
 
 #: Length of the bucket observation vector.
 BUCKET_OBS = 11
+
+
+class Timings(Mapping):
+    """Wall-clock phase timings of the last frame [ms] (``lr_update``, ``hr_update``, ...).
+
+    A read-only mapping. The times are measurements, not part of the environment's state, so
+    two ``Timings`` compare equal when they hold the same phases, whatever the times: a
+    determinism check of ``info`` (as in Gymnasium's env checker) then compares what is
+    deterministic.
+    """
+
+    def __init__(self, times: dict[str, float]) -> None:
+        self._times = dict(times)
+
+    def __getitem__(self, key: str) -> float:
+        return self._times[key]
+
+    def __iter__(self):
+        return iter(self._times)
+
+    def __len__(self) -> int:
+        return len(self._times)
+
+    def __repr__(self) -> str:
+        return f"Timings({self._times!r})"
+
+    def __eq__(self, other) -> bool:
+        return isinstance(other, Mapping) and set(self) == set(other)
+
+    __hash__ = None
 
 
 class ExcavationEnv(gym.Env, EzPickle):
@@ -331,7 +362,7 @@ class ExcavationEnv(gym.Env, EzPickle):
             success=self.task.success(self._measured),
             n_lr=st["n_lr"],
             n_hr=st["n_hr"],
-            timings_ms=st["timings_ms"],
+            timings_ms=Timings(st["timings_ms"]),
             reward_terms=dict(terms),
             diverged=self._diverged,
         )

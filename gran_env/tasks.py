@@ -13,6 +13,9 @@ import numpy as np
 
 from gran_env.rewards import dump_reward_terms
 
+#: Masses are reported as multiples of 1 / MASS_GRID kg (a power of two, so sums are exact).
+MASS_GRID = 2.0**32
+
 
 class Task(ABC):
     """Interface of a task (see the module docstring)."""
@@ -39,7 +42,8 @@ class DumpTask(Task):
 
     Every LR particle is in exactly one place: in the bucket's inner volume, else in the dump
     zone's footprint (dumped), else in the bin's footprint (bed), else spilled (on the divider,
-    beside the zone or in flight outside both). The four masses therefore add up to the total.
+    beside the zone or in flight outside both). The four masses therefore add up to the total,
+    exactly: they are reported on a grid of 2^-32 kg, on which sums are exact in any order.
     """
 
     def reset(self, sim, layout, config) -> None:
@@ -62,7 +66,8 @@ class DumpTask(Task):
         )  # fmt: skip
         in_bin = x[:, 0] < lay.bin_x[1]
         place = np.where(in_bucket, 0, np.where(in_zone, 1, np.where(in_bin, 2, 3)))
-        parts = np.bincount(place, weights=m, minlength=4)
+        # on a 2^-32 kg grid: the four parts then add up exactly, in any order
+        parts = np.round(np.bincount(place, weights=m, minlength=4) * MASS_GRID) / MASS_GRID
         return {
             "mass_in_bucket": float(parts[0]),
             "mass_dumped": float(parts[1]),

@@ -1,0 +1,220 @@
+"""The env against Gymnasium's and stable-baselines3's checkers, seeding, state, vector envs."""
+
+import pickle
+import warnings
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env as gym_check_env
+
+import gran_env  # noqa: F401
+from gran_env.config import ExcavationConfig
+
+VARIANTS = [
+    {},
+    {"action_mode": "spatial"},
+    {"heightmap_format": "float32"},
+    {"action_mode": "spatial", "heightmap_format": "float32"},
+]
+
+
+@pytest.mark.parametrize("kwargs", VARIANTS)
+def test_gymnasium_checker_passes_without_warnings(kwargs):
+    env = gym.make("GranEnv/Excavate-v0", **kwargs)
+    with warnings.catch_warnings(record=True) as record:
+        warnings.simplefilter("always")
+        gym_check_env(env.unwrapped, skip_render_check=True)
+    assert [str(w.message) for w in record] == []
+    env.close()
+
+
+@pytest.mark.parametrize("kwargs", VARIANTS)
+def test_sb3_checker_passes_without_warnings(kwargs):
+    from stable_baselines3.common.env_checker import check_env
+
+    env = gym.make("GranEnv/Excavate-v0", **kwargs)
+    with warnings.catch_warnings(record=True) as record:
+        warnings.simplefilter("always")
+        check_env(env)
+    assert [str(w.message) for w in record] == []
+    env.close()
+
+
+def test_spaces_and_observation_contract(make_env):
+    env = make_env()
+    obs, info = env.reset(seed=0)
+    assert env.action_space.shape == (3,) and env.action_space.dtype == np.float32
+    assert obs["heightmap"].shape == (1, 64, 64) and obs["heightmap"].dtype == np.uint8
+    assert obs["heightmap"].max() > 0
+    assert obs["bucket"].shape == (11,) and env.observation_space.contains(obs)
+    env2 = make_env(heightmap_format="float32", heightmap_size=40)
+    obs2, _ = env2.reset(seed=0)
+    assert obs2["heightmap"].shape == (1600,) and obs2["heightmap"].dtype == np.float32
+
+
+def test_same_seed_gives_bit_identical_rollouts(make_env):
+    runs = []
+    for _ in range(2):
+        env = make_env()
+        obs, _ = env.reset(seed=7)
+        env.action_space.seed(7)
+        trace = [obs["heightmap"].copy()]
+        rewards = []
+        for _ in range(200):
+            obs, r, term, trunc, _ = env.step(env.action_space.sample())
+            trace.append(obs["heightmap"].copy())
+            trace.append(obs["bucket"].copy())
+            rewards.append(r)
+            if term or trunc:
+                break
+        runs.append((trace, rewards))
+    assert runs[0][1] == runs[1][1]
+    for a, b in zip(runs[0][0], runs[1][0], strict=True):
+        np.testing.assert_array_equal(a, b)
+
+
+def test_get_state_set_state_continues_bit_identically(make_env):
+    env = make_env()
+    env.reset(seed=3)
+    rng = np.random.default_rng(0)
+    for _ in range(10):
+        env.step(rng.uniform(-1, 1, 3).astype(np.float32))
+    state = env.unwrapped.get_state()
+    assert all(isinstance(v, np.ndarray) and v.dtype != object for v in state.values())
+    actions = rng.uniform(-1, 1, (15, 3)).astype(np.float32)
+    first = [env.step(a) for a in actions]
+    env.unwrapped.set_state(state)
+    second = [env.step(a) for a in actions]
+    for (o1, r1, *_), (o2, r2, *_) in zip(first, second, strict=True):
+        assert r1 == r2
+        np.testing.assert_array_equal(o1["heightmap"], o2["heightmap"])
+        np.testing.assert_array_equal(o1["bucket"], o2["bucket"])
+
+
+def test_corrupt_state_raises_and_env_survives(make_env):
+    env = make_env()
+    env.reset(seed=0)
+    state = env.unwrapped.get_state()
+    for bad in ({}, {**state, "soil": np.array([np.nan, 1.0])}, {**state, "sim_lr_x": state["sim_lr_x"][:, :2]},
+                {k: v for k, v in state.items() if k != "sim_hr_x"}):  # fmt: skip
+        with pytest.raises(ValueError):
+            env.unwrapped.set_state(bad)
+    env.step(env.action_space.sample())
+
+
+def test_bad_actions_raise_and_env_stays_usable(make_env):
+    env = make_env()
+    with pytest.raises(Exception, match="reset"):
+        env.step(np.zeros(3, dtype=np.float32))
+    env.reset(seed=0)
+    for bad in (np.zeros(2), np.array([np.nan, 0, 0]), np.array([np.inf, 0, 0]), np.zeros((3, 1))):
+        with pytest.raises(ValueError, match="shape|finite"):
+            env.unwrapped.step(bad)
+    obs, r, *_ = env.step(np.array([5.0, -5.0, 0.0], dtype=np.float32))  # clipped, documented
+    assert np.isfinite(r)
+
+
+def test_config_validation_names_the_problem():
+    with pytest.raises(ValueError, match="heightmap_sise"):
+        gym.make("GranEnv/Excavate-v0", config={"heightmap_sise": 64})
+    with pytest.raises(ValueError, match="heightmap_size"):
+        gym.make("GranEnv/Excavate-v0", heightmap_size=10)
+    with pytest.raises(ValueError, match="action_mode"):
+        ExcavationConfig(action_mode="flying")
+    with pytest.raises(ValueError, match="preset"):
+        gym.make("GranEnv/Excavate-v0", preset="huge")
+
+
+def test_mass_bookkeeping_over_random_steps(make_env):
+    env = make_env(max_episode_steps=2000)
+    obs, info = env.reset(seed=1)
+    total0 = info["total_mass"]
+    n_hr = info["n_hr"]
+    env.action_space.seed(1)
+    keys = ("mass_in_bucket", "mass_dumped", "mass_spilled", "mass_in_bed")
+    for _ in range(2000):
+        obs, r, term, trunc, info = env.step(env.action_space.sample())
+        assert sum(info[k] for k in keys) == info["total_mass"]
+        assert info["total_mass"] == pytest.approx(total0, rel=1e-12)
+        assert info["n_hr"] == n_hr and np.isfinite(r) and not info["diverged"]
+        assert sum(info["reward_terms"].values()) == pytest.approx(r, abs=1e-12)
+        if term or trunc:
+            obs, info = env.reset()
+    s = env.unwrapped.sim
+    assert np.all(s.bucket.signed_distance(s.lr.x) >= s.lr.radius * 0.99)
+    assert np.all(s.lr.x[:, 2] >= s.lr.radius - 1e-9)
+
+
+def test_pickle_and_async_vector_env():
+    env = gym.make("GranEnv/Excavate-v0")
+    env2 = pickle.loads(pickle.dumps(env))
+    env2.reset(seed=0)
+    env2.close()
+    env.close()
+    vec = gym.make_vec("GranEnv/Excavate-v0", num_envs=2, vectorization_mode="async",
+                       vector_kwargs={"context": "spawn"}, num_threads=1)  # fmt: skip
+    obs, _ = vec.reset(seed=0)
+    assert obs["heightmap"].shape == (2, 1, 64, 64)
+    obs, r, term, trunc, _ = vec.step(vec.action_space.sample())
+    assert r.shape == (2,)
+    vec.close()
+
+
+def test_sb3_subproc_vec_env_and_ppo_smoke():
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.env_util import make_vec_env
+    from stable_baselines3.common.vec_env import SubprocVecEnv
+
+    # the "module:id" form imports gran_env in each worker process, which registers the id
+    vec = make_vec_env("gran_env:GranEnv/Excavate-v0", n_envs=2, vec_env_cls=SubprocVecEnv,
+                       vec_env_kwargs={"start_method": "spawn"}, env_kwargs={"num_threads": 1})  # fmt: skip
+    model = PPO("MultiInputPolicy", vec, n_steps=64, batch_size=64, n_epochs=1, verbose=0, seed=0)
+    assert type(model.policy.features_extractor.extractors["heightmap"]).__name__ == "NatureCNN"
+    model.learn(total_timesteps=256)
+    vec.close()
+
+
+def test_rgb_render_and_record_video(tmp_path):
+    env = gym.make("GranEnv/Excavate-v0", render_mode="rgb_array")
+    env.reset(seed=0)
+    frame = env.render()
+    assert frame.dtype == np.uint8 and frame.ndim == 3 and frame.shape[2] == 3
+    assert frame.std() > 5  # a picture, not a blank
+    env.close()
+    env = gym.wrappers.RecordVideo(gym.make("GranEnv/Excavate-v0", render_mode="rgb_array", max_episode_steps=8),
+                                   str(tmp_path), episode_trigger=lambda k: True, disable_logger=True)  # fmt: skip
+    env.reset(seed=0)
+    done = False
+    while not done:
+        *_, term, trunc, _ = env.step(env.action_space.sample())
+        done = term or trunc
+    env.close()
+    assert list(tmp_path.glob("*.mp4"))
+
+
+def test_close_is_idempotent_and_render_without_mode_warns(make_env):
+    env = make_env()
+    env.reset(seed=0)
+    with pytest.warns(UserWarning):
+        env.unwrapped.render()
+    env.close()
+    env.close()
+
+
+def test_human_mode_names_the_extra_when_pygame_is_missing(monkeypatch):
+    import builtins
+
+    real_import = builtins.__import__
+
+    def fake_import(name, *args, **kwargs):
+        if name == "pygame":
+            raise ImportError("no pygame")
+        return real_import(name, *args, **kwargs)
+
+    env = gym.make("GranEnv/Excavate-v0", render_mode="human")
+    monkeypatch.setattr(builtins, "__import__", fake_import)
+    with pytest.raises(gym.error.DependencyNotInstalled, match=r"gran-env\[human\]"):
+        env.reset(seed=0)
+    monkeypatch.undo()
+    env.close()

@@ -1,0 +1,25 @@
+import numpy as np
+import pytest
+
+from gran_env.rewards import dump_reward_terms
+
+
+def _m(bucket=0.0, dumped=0.0, spilled=0.0):
+    return {"mass_in_bucket": bucket, "mass_dumped": dumped, "mass_spilled": spilled}
+
+
+def test_terms_follow_the_documented_formula():
+    terms = dump_reward_terms(_m(1.0, 0.0, 0.0), _m(0.5, 2.0, 0.25), np.array([1.0, 0.0, -1.0]), 4.0,
+                              10.0, 2.0, 5.0, 0.3, 7.0, True)  # fmt: skip
+    assert terms["reward_dump"] == pytest.approx(10.0 * 2.0 / 4.0)
+    assert terms["reward_carry"] == pytest.approx(2.0 * -0.5 / 4.0)
+    assert terms["reward_spill"] == pytest.approx(-5.0 * 0.25 / 4.0)
+    assert terms["reward_effort"] == pytest.approx(-0.3 * 2.0 / 3.0)
+    assert terms["reward_success"] == 7.0
+
+
+def test_lifting_then_dumping_nets_only_the_dump_reward():
+    a = np.zeros(3)
+    lift = dump_reward_terms(_m(), _m(bucket=1.0), a, 1.0, 10.0, 2.0, 5.0, 0.0, 0.0, False)
+    dump = dump_reward_terms(_m(bucket=1.0), _m(dumped=1.0), a, 1.0, 10.0, 2.0, 5.0, 0.0, 0.0, False)
+    assert sum(lift.values()) + sum(dump.values()) == pytest.approx(10.0)

@@ -1,0 +1,38 @@
+"""The task is solvable (scripted policy) and not trivial (random policy)."""
+
+import importlib.util
+import pathlib
+
+import gymnasium as gym
+import numpy as np
+
+import gran_env  # noqa: F401
+
+EXAMPLES = pathlib.Path(__file__).resolve().parents[2] / "examples"
+
+
+def _load(name):
+    spec = importlib.util.spec_from_file_location(name, EXAMPLES / f"{name}.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_scripted_policy_succeeds_for_seeds_0_to_9_and_random_does_not():
+    scripted = _load("scripted_excavator")
+    env = gym.make("GranEnv/Excavate-v0")
+    policy = scripted.ScriptedExcavator(env)
+    results = [scripted.run_episode(env, seed, policy) for seed in range(10)]
+    assert all(r["success"] for r in results), results
+    random_success = []
+    for seed in range(10):
+        env.reset(seed=seed)
+        env.action_space.seed(seed)
+        while True:
+            *_, term, trunc, info = env.step(env.action_space.sample())
+            if term or trunc:
+                break
+        random_success.append(info["success"])
+    assert not any(random_success)
+    assert np.mean([r["mass_dumped"] for r in results]) > 0
+    env.close()
