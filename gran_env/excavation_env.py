@@ -150,6 +150,7 @@ class ExcavationEnv(gym.Env, EzPickle):
         r_max = sim.SimParams().radius * (sim.SimParams().adaptive_max_mass if cfg.adaptive else 1.0) ** (1 / 3)
         self.workspace = Workspace(self.layout, clearance=2.0 * r_max + 0.005)
         self._start_x = self.workspace.clearance + self.layout.bucket[3] + 0.02
+        self._n_lr = round(sim.scenes.FULL_COUNTS["excavator"] * cfg.scale)
         n = cfg.heightmap_size
         self._map_shape = (n, n)
         if cfg.heightmap_format == "uint8":
@@ -179,7 +180,8 @@ class ExcavationEnv(gym.Env, EzPickle):
             density=float(rng.uniform(*cfg.density_range)), adaptive=cfg.adaptive,
         )  # fmt: skip
         site_rng = np.random.default_rng(rng.integers(2**63))
-        self.sim = build_site(self.layout, params, site_rng, cfg.mound_height, cfg.hr_per_lr, self._start_x)
+        self.sim = build_site(self.layout, params, site_rng, cfg.mound_height, cfg.hr_per_lr, self._n_lr,
+                              self._start_x)  # fmt: skip
         b = self.sim.bucket
         assert self.workspace.allows(b.position, b.pitch), "the start pose must lie in the workspace"
         self.task.reset(self.sim, self.layout, cfg)
@@ -301,7 +303,7 @@ class ExcavationEnv(gym.Env, EzPickle):
         if n < 1:
             raise ValueError("set_state(): missing or empty particle state")
         rng = np.random.default_rng(0)
-        site = build_site(self.layout, params, rng, 0.0, cfg.hr_per_lr, self._start_x)
+        site = build_site(self.layout, params, rng, 0.0, cfg.hr_per_lr, self._n_lr, self._start_x)
         # rebuild a simulator of the snapshot's size, then restore the snapshot into it
         target = sim.Simulator(params, domain_lo=site.domain_lo, domain_hi=site.domain_hi,
                                capacity=max(2 * n, n + 1), obstacles=site.obstacles, bucket=site.bucket,

@@ -72,22 +72,25 @@ def terrain_heights(layout: Layout, rng: np.random.Generator, mound_height: floa
 
 
 def build_site(layout: Layout, params: sim.SimParams, rng: np.random.Generator, mound_height: float,
-               hr_per_lr: int, start_x: float = 0.1) -> sim.Simulator:  # fmt: skip
+               hr_per_lr: int, n_particles: int, start_x: float = 0.1) -> sim.Simulator:  # fmt: skip
     """A settled-by-construction site: close-packed soil under a random surface, and the bucket.
 
     The bed is a hexagonal close packing cut at the random surface, so it starts at rest (no
-    settling by simulation is needed). The bucket starts level above the bed at x = ``start_x``.
+    settling by simulation is needed); it holds exactly ``n_particles`` LR particles. The bucket
+    starts level above the bed at x = ``start_x``.
     """
     r = params.radius
     lattice = close_packing([layout.bin_x[0], 0.0, 0.0], [layout.bin_x[1], layout.width, 2.5 * layout.bed_depth], r)
     h = terrain_heights(layout, rng, mound_height, lattice[:, 0], lattice[:, 1])
-    x = lattice[lattice[:, 2] + r <= h]
+    # exactly ``n_particles``: the lattice sites deepest below the random surface (a level set)
+    depth_order = np.argsort(lattice[:, 2] + r - h, kind="stable")
+    x = lattice[np.sort(depth_order[:n_particles])]
     d0, d1 = layout.divider_x
     divider = np.array([[(d0 + d1) / 2, layout.width / 2, layout.divider_height / 2,
                          (d1 - d0) / 2, layout.width / 2, layout.divider_height / 2]])  # fmt: skip
     length, width, height, thickness = layout.bucket
     bucket = sim.Bucket(length, width, height, thickness,
-                        position=(start_x, layout.width / 2, float(h.max()) + 0.1), pitch=0.0)  # fmt: skip
+                        position=(start_x, layout.width / 2, float(x[:, 2].max()) + r + 0.1), pitch=0.0)  # fmt: skip
     max_radius = r * (params.adaptive_max_mass if params.adaptive else 1.0) ** (1.0 / 3.0)
     s = sim.Simulator(params, domain_lo=np.zeros(3), domain_hi=np.array(layout.domain_hi), capacity=2 * len(x),
                       obstacles=divider, bucket=bucket, max_radius=max_radius)  # fmt: skip
