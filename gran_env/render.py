@@ -10,10 +10,12 @@ SAND_HIGH = np.array([236, 206, 150], dtype=np.float64)
 
 def shaded_height(h: np.ndarray, max_height: float) -> np.ndarray:
     """(nx, ny) heights [m] -> (ny, nx, 3) uint8: sand colours by height with hill shading."""
+    p = np.pad(h, 1, mode="edge")  # 3 x 3 box blur: grain-scale speckle off, relief kept
+    h = sum(p[i : i + h.shape[0], j : j + h.shape[1]] for i in range(3) for j in range(3)) / 9.0
     t = np.clip(h / max(max_height, 1e-9), 0.0, 1.0)[..., None]
     rgb = SAND_LOW + (SAND_HIGH - SAND_LOW) * t
     gx, gy = np.gradient(h)
-    shade = np.clip(1.0 - 6.0 * (gx + gy), 0.55, 1.25)[..., None]
+    shade = np.clip(1.0 - 3.0 * (gx + gy) / max(max_height, 1e-9) * h.shape[0] / 20.0, 0.6, 1.3)[..., None]
     return np.clip(rgb * shade, 0, 255).astype(np.uint8).transpose(1, 0, 2)
 
 
@@ -53,14 +55,23 @@ def render_site(sim, layout, heights: np.ndarray, info: dict, size: tuple[int, i
     def side_px(x, z):
         return half + x / x_end * half, hgt - 20 - z / z_top * (hgt - 40)
 
+    # LR particles as discs of their radius, darker farther back (larger y)
     x = sim.lr.x
-    px = half + x[:, 0] / x_end * half
-    pz = hgt - 20 - x[:, 2] / z_top * (hgt - 40)
-    arr = np.asarray(canvas)
-    arr = arr.copy()
-    ix = np.clip(px.astype(int), half, wid - 1)
-    iz = np.clip(pz.astype(int), 0, hgt - 1)
-    arr[iz, ix] = (150, 110, 60)
+    scale_px = half / x_end
+    arr = np.asarray(canvas).copy()
+    order = np.argsort(-x[:, 1], kind="stable")  # far ones first, near ones painted over them
+    px = (half + x[order, 0] * scale_px).astype(int)
+    pz = (hgt - 20 - x[order, 2] / z_top * (hgt - 40)).astype(int)
+    depth = x[order, 1] / y_end
+    colour = (np.array([196, 150, 90]) * (1.0 - 0.45 * depth[:, None])).astype(np.uint8)
+    k = max(1, int(round(float(sim.lr.radius.mean()) * scale_px)))
+    for di in range(-k, k + 1):
+        for dj in range(-k, k + 1):
+            if di * di + dj * dj > k * k:
+                continue
+            ix = np.clip(px + di, half, wid - 1)
+            iz = np.clip(pz + dj, 0, hgt - 1)
+            arr[iz, ix] = colour
     canvas = Image.fromarray(arr)
     draw = ImageDraw.Draw(canvas)
     d0, d1 = layout.divider_x

@@ -144,9 +144,10 @@ class HRParticles:
     def heightmap(self, bounds, shape) -> np.ndarray:
         """Surface heights [m] over ``bounds`` = (x_min, y_min, x_max, y_max), (nx, ny) float32.
 
-        Top of the highest grain per cell; airborne grains (no LR neighbour carries them) and
-        grains inside the bucket (its load) are left out; empty cells hold the floor height, and
-        isolated empty cells among filled ones take their neighbours' mean.
+        A sphere-cap splat of the grains (the top of every grain's sphere over each cell it
+        reaches); airborne grains (no LR neighbour carries them) and grains inside the bucket
+        (its load) are left out; empty cells hold the floor height, and isolated empty cells
+        among filled ones take their neighbours' mean.
         """
         x0, y0, x1, y1, nx, ny = _check_map_args(bounds, shape)
         s = self._sim

@@ -301,11 +301,13 @@ def reseed_lost(xh, vh, lost, m, max_lost, lr_x, lr_v, lr_r, n_lr, picks, offset
 @njit()
 def heightmap(xh, m, r_hr, alpha, x0, y0, x1, y1, nx, ny, floor, has_bucket, bucket_boxes, b_rot, b_trans,
               load_box, scratch, out):  # fmt: skip
-    """Surface height field [m] from HR particles: top of the highest particle per cell.
+    """Surface height field [m] from HR grains: a sphere-cap splat of every grain.
 
-    Particles that are airborne (blend factor ``alpha`` = 1: no LR neighbour carries them) and
-    particles inside the bucket's inner volume (the load, ``load_box`` = body-frame centre and
-    half extents, (1, 6)) are left out, so the map shows the terrain. Cells that no particle
+    Each grain raises the cells it reaches to the top of its sphere (radius ``r_hr``), so the
+    map does not depend on whether the cell is smaller or larger than the grain spacing.
+    Grains that are airborne (blend factor ``alpha`` = 1: no LR neighbour carries them) and
+    grains inside the bucket's inner volume (the load, ``load_box`` = body-frame centre and
+    half extents, (1, 6)) are left out, so the map shows the terrain. Cells that no grain
     reaches hold ``floor``, except isolated holes, which :func:`fill_holes` closes.
 
     Args:
@@ -320,22 +322,16 @@ def heightmap(xh, m, r_hr, alpha, x0, y0, x1, y1, nx, ny, floor, has_bucket, buc
     for a in range(nx):
         for b in range(ny):
             out[a, b] = floor
-    sx = nx / (x1 - x0)
-    sy = ny / (y1 - y0)
+    hx = (x1 - x0) / nx
+    hy = (y1 - y0) / ny
     for i in range(m):
         if alpha[i] >= 1.0:
-            continue
-        ix = int(math.floor((xh[i, 0] - x0) * sx))
-        iy = int(math.floor((xh[i, 1] - y0) * sy))
-        if ix < 0 or ix >= nx or iy < 0 or iy >= ny:
             continue
         if has_bucket:
             phi, _, _, _ = rigid_sdf(xh[i, 0], xh[i, 1], xh[i, 2], load_box, b_rot, b_trans)
             if phi <= 0.0:
                 continue
-        top = xh[i, 2] + r_hr
-        if top > out[ix, iy]:
-            out[ix, iy] = top
+        _splat_sphere(out, xh[i, 0], xh[i, 1], xh[i, 2], r_hr, x0, y0, hx, hy, nx, ny)
     fill_holes(out, floor, scratch)
 
 
@@ -366,6 +362,30 @@ def fill_holes(h, floor, scratch):
                 h[a, b] = total / k
 
 
+@njit(inline="always")
+def _splat_sphere(out, cx, cy, cz, r, x0, y0, hx, hy, nx, ny):
+    """Raise ``out`` (nx, ny) to the top of a sphere over each cell it reaches.
+
+    Over a cell the sphere reaches up to z + sqrt(r^2 - d^2), with d the horizontal distance
+    from its centre to the nearest point of the cell.
+    """
+    a0 = max(int(math.floor((cx - r - x0) / hx)), 0)
+    a1 = min(int(math.floor((cx + r - x0) / hx)), nx - 1)
+    b0 = max(int(math.floor((cy - r - y0) / hy)), 0)
+    b1 = min(int(math.floor((cy + r - y0) / hy)), ny - 1)
+    for a in range(a0, a1 + 1):
+        lo_x = x0 + a * hx
+        dx = max(lo_x - cx, 0.0, cx - (lo_x + hx))
+        for b in range(b0, b1 + 1):
+            lo_y = y0 + b * hy
+            dy = max(lo_y - cy, 0.0, cy - (lo_y + hy))
+            d2 = r * r - dx * dx - dy * dy
+            if d2 >= 0.0:
+                top = cz + math.sqrt(d2)
+                if top > out[a, b]:
+                    out[a, b] = top
+
+
 @njit()
 def sphere_cap_heights(x, r, n, x0, y0, x1, y1, nx, ny, floor, out):
     """Highest point of the union of spheres (centres ``x``, radii ``r``) over each cell [m].
@@ -380,19 +400,4 @@ def sphere_cap_heights(x, r, n, x0, y0, x1, y1, nx, ny, floor, out):
     hx = (x1 - x0) / nx
     hy = (y1 - y0) / ny
     for i in range(n):
-        ri = r[i]
-        a0 = max(int(math.floor((x[i, 0] - ri - x0) / hx)), 0)
-        a1 = min(int(math.floor((x[i, 0] + ri - x0) / hx)), nx - 1)
-        b0 = max(int(math.floor((x[i, 1] - ri - y0) / hy)), 0)
-        b1 = min(int(math.floor((x[i, 1] + ri - y0) / hy)), ny - 1)
-        for a in range(a0, a1 + 1):
-            lo_x = x0 + a * hx
-            dx = max(lo_x - x[i, 0], 0.0, x[i, 0] - (lo_x + hx))
-            for b in range(b0, b1 + 1):
-                lo_y = y0 + b * hy
-                dy = max(lo_y - x[i, 1], 0.0, x[i, 1] - (lo_y + hy))
-                d2 = ri * ri - dx * dx - dy * dy
-                if d2 >= 0.0:
-                    top = x[i, 2] + math.sqrt(d2)
-                    if top > out[a, b]:
-                        out[a, b] = top
+        _splat_sphere(out, x[i, 0], x[i, 1], x[i, 2], r[i], x0, y0, hx, hy, nx, ny)

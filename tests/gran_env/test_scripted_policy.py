@@ -1,25 +1,13 @@
 """The task is solvable (scripted policy) and not trivial (random policy)."""
 
-import importlib.util
-import pathlib
-
 import gymnasium as gym
 import numpy as np
 
 import gran_env  # noqa: F401
-
-EXAMPLES = pathlib.Path(__file__).resolve().parents[2] / "examples"
-
-
-def _load(name):
-    spec = importlib.util.spec_from_file_location(name, EXAMPLES / f"{name}.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+from gran_env import scripted
 
 
 def test_scripted_policy_succeeds_for_seeds_0_to_9_and_random_does_not():
-    scripted = _load("scripted_excavator")
     env = gym.make("GranEnv/Excavate-v0")
     policy = scripted.ScriptedExcavator(env)
     results = [scripted.run_episode(env, seed, policy) for seed in range(10)]

@@ -1,0 +1,68 @@
+"""Every example and the main job run end to end with tiny step counts; the README quick start runs."""
+
+import pathlib
+import re
+import runpy
+import subprocess
+import sys
+
+import pytest
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+
+EXAMPLES = {
+    "random_agent.py": ["--episodes", "1", "--steps", "5"],
+    "scripted_excavator.py": ["--episodes", "1", "--max-steps", "5"],
+    "record_video.py": ["--steps", "4"],
+    "train_ppo.py": ["--timesteps", "256", "--n-envs", "1", "--n-steps", "64", "--eval-every", "128",
+                     "--eval-episodes", "1", "--no-progress"],  # fmt: skip
+    "reproduce_table1.py": ["--frames", "2", "--scale", "0.02"],
+}
+
+
+@pytest.mark.parametrize("name", sorted(EXAMPLES))
+def test_example_runs(name, tmp_path, monkeypatch, capsys):
+    args = list(EXAMPLES[name])
+    if name == "record_video.py":
+        args += ["--out", str(tmp_path / "videos")]
+    if name == "train_ppo.py":
+        args += ["--out", str(tmp_path / "ppo")]
+    if name == "reproduce_table1.py":
+        args += ["--png", str(tmp_path / "t1.png")]
+    monkeypatch.setattr(sys, "argv", [name, *args])
+    with pytest.raises(SystemExit) as done:
+        runpy.run_path(str(ROOT / "examples" / name), run_name="__main__")
+    assert done.value.code == 0
+    out = capsys.readouterr().out
+    assert out.strip()
+    if name == "record_video.py":
+        assert list((tmp_path / "videos").glob("*.mp4"))
+    if name == "train_ppo.py":
+        assert (tmp_path / "ppo" / "evaluation.json").exists()
+    if name == "reproduce_table1.py":
+        assert "| piling | adaptive |" in out and (tmp_path / "t1.png").exists()
+
+
+@pytest.mark.parametrize("name", sorted(EXAMPLES))
+def test_example_has_help_and_docstring(name):
+    text = (ROOT / "examples" / name).read_text()
+    assert text.startswith('"""')
+    res = subprocess.run([sys.executable, str(ROOT / "examples" / name), "--help"], capture_output=True, text=True)
+    assert res.returncode == 0 and "usage" in res.stdout.lower()
+
+
+def test_main_job_runs_and_writes_an_animation(tmp_path):
+    out = tmp_path / "demo.gif"
+    res = subprocess.run([sys.executable, "-m", "gran_env", "--max-steps", "6", "--out", str(out)],
+                         capture_output=True, text=True, cwd=tmp_path)  # fmt: skip
+    assert res.returncode == 0, res.stderr
+    assert "env steps per second" in res.stdout and "dumped" in res.stdout
+    assert out.stat().st_size > 0
+
+
+def test_readme_quick_start_runs():
+    readme = (ROOT / "README.md").read_text()
+    blocks = re.findall(r"```python\n(.*?)```", readme, flags=re.S)
+    assert blocks, "the README has Python examples"
+    for code in blocks:
+        exec(compile(code, "README.md", "exec"), {})
