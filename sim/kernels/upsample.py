@@ -64,6 +64,16 @@ def sample_in_spheres(centres, radii, n_lr, per_lr, candidates, min_dist, out):
             c += 1
 
 
+@njit(inline="always")
+def _inside_interval(p, v, lo, hi):
+    """Clamp coordinate ``p`` into [lo, hi], dropping the velocity component ``v`` that points out."""
+    if p < lo:
+        return lo, max(v, 0.0)
+    if p > hi:
+        return hi, min(v, 0.0)
+    return p, v
+
+
 @pnjit(fastmath={"reassoc", "contract", "nsz"})
 def advect(xh, vh, lost, m, dt, gravity, lr_p, lr_v, lr_r, lr_inv_r2, r_max, origin, inv_h, dims, start, reach,
            c2, tether, lo, hi, r_hr, obstacles, has_bucket, bucket_boxes, b_rot, b_trans, b_vel, b_omega,
@@ -209,21 +219,9 @@ def advect(xh, vh, lost, m, dt, gravity, lr_p, lr_v, lr_r, lr_inv_r2, r_max, ori
                     vx -= rn * nx
                     vy -= rn * ny
                     vz -= rn * nz
-        if px < lo[0] + r_hr:
-            px = lo[0] + r_hr
-            vx = max(vx, 0.0)
-        elif px > hi[0] - r_hr:
-            px = hi[0] - r_hr
-            vx = min(vx, 0.0)
-        if py < lo[1] + r_hr:
-            py = lo[1] + r_hr
-            vy = max(vy, 0.0)
-        elif py > hi[1] - r_hr:
-            py = hi[1] - r_hr
-            vy = min(vy, 0.0)
-        if pz < lo[2] + r_hr:
-            pz = lo[2] + r_hr
-            vz = max(vz, 0.0)
+        px, vx = _inside_interval(px, vx, lo[0] + r_hr, hi[0] - r_hr)
+        py, vy = _inside_interval(py, vy, lo[1] + r_hr, hi[1] - r_hr)
+        pz, vz = _inside_interval(pz, vz, lo[2] + r_hr, math.inf)  # no ceiling
         xh[i, 0] = px
         xh[i, 1] = py
         xh[i, 2] = pz
