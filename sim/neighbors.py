@@ -14,9 +14,11 @@ class NeighborGrid:
     Args:
         lo, hi: corners of the gridded box [m], (3,); points outside are clamped into the border
             cells, so they are still found (only less efficiently).
-        cell_size: cell edge [m]; must be at least the largest interaction distance.
+        cell_size: cell edge [m]; ``reach`` cells must span the largest interaction distance.
         capacity: maximum number of points.
         max_neighbors: capacity K of each neighbour list.
+        reach: stencil half-width in cells (1: 27 cells; 2 with half-size cells: 125 smaller
+            cells, about 40 % fewer candidates).
 
     Attributes:
         cell: flat cell index per point, (capacity,) int64.
@@ -26,13 +28,14 @@ class NeighborGrid:
         count: neighbour count per point, (capacity,) int64.
     """
 
-    def __init__(self, lo, hi, cell_size: float, capacity: int, max_neighbors: int) -> None:
+    def __init__(self, lo, hi, cell_size: float, capacity: int, max_neighbors: int, reach: int = 1) -> None:
         lo = np.asarray(lo, dtype=np.float64)
         hi = np.asarray(hi, dtype=np.float64)
         if lo.shape != (3,) or hi.shape != (3,) or np.any(hi <= lo):
             raise ValueError(f"grid box needs lo < hi, both shape (3,); got {lo}, {hi}")
         if not cell_size > 0:
             raise ValueError(f"cell_size must be positive, got {cell_size!r}")
+        self.reach = int(reach)
         self.origin = lo.copy()
         self.cell_size = float(cell_size)
         self.inv_h = 1.0 / self.cell_size
@@ -72,7 +75,7 @@ class NeighborGrid:
         """
         self.sort(x, n)
         build_neighbor_lists(
-            x, radius, n, self.origin, self.inv_h, self.dims, self.start, self.order, margin,
+            x, radius, n, self.origin, self.inv_h, self.dims, self.start, self.order, self.reach, margin,
             self.nbr, self.count,
         )  # fmt: skip
         if n and int(self.count[:n].max()) > self.nbr.shape[1]:

@@ -88,9 +88,10 @@ class Simulator:
         if self.max_radius < params.radius:
             raise ValueError(f"max_radius {self.max_radius} is below params.radius {params.radius}")
         self.margin = params.neighbor_margin * params.radius
-        self.grid = NeighborGrid(
-            self.domain_lo, self.domain_hi, 2.0 * self.max_radius + self.margin, capacity, params.max_neighbors
-        )
+        # half-size cells and a 5 x 5 x 5 stencil, fitted to the particles' bounding box at every build
+        reach = 2.0 * self.max_radius + self.margin
+        self.grid = NeighborGrid(self.domain_lo - reach, self.domain_hi + reach, reach / 2, capacity,
+                                 params.max_neighbors, reach=2)  # fmt: skip
         k = params.max_neighbors
         self._pair_n = np.zeros((capacity, k))
         self._pair_t = np.zeros((capacity, k))
@@ -222,6 +223,8 @@ class Simulator:
         """Sort the particles by cell (reordering every array) and rebuild the lists at ``positions``."""
         s, n = self.state, self.state.n
         # keep particles sorted by cell: neighbours then sit close together in memory
+        if n:
+            self.grid.refit(positions[:n].min(axis=0), positions[:n].max(axis=0) + 1e-9)
         self.grid.sort(positions, n)
         permute_particles(self.grid.order, n, s.correction, self._tmp1, s.x, s.x_prev, s.x_pred, s.v,
                           s.v_held, s.mass, s.inv_mass, s.radius, s.flags, s.level, s.cooldown)  # fmt: skip
@@ -347,6 +350,7 @@ class Simulator:
         n = self.state.n
         if bool(np.asarray(snap.get("neighbors_valid", False))) and xb.shape == (n, 3) and np.all(np.isfinite(xb)):
             self._x_build[:n] = xb
+            self.grid.refit(xb.min(axis=0), xb.max(axis=0) + 1e-9)
             self.grid.build(self._x_build, self.state.radius, n, self.margin)
             self._grid_dirty = False
         if self.bucket is not None:

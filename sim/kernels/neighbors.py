@@ -63,7 +63,7 @@ def counting_sort(cell, n, n_cells, start, order):
 
 
 @pnjit()
-def build_neighbor_lists(x, radius, n, origin, inv_h, dims, start, order, margin, nbr, count):
+def build_neighbor_lists(x, radius, n, origin, inv_h, dims, start, order, reach, margin, nbr, count):
     """List, for every point, the other points closer than the sum of radii plus ``margin``.
 
     Gather form: each point writes only its own row. Rows list neighbours in ascending cell and
@@ -73,8 +73,9 @@ def build_neighbor_lists(x, radius, n, origin, inv_h, dims, start, order, margin
         x: positions [m], (>= n, 3).
         radius: radii [m], (>= n,).
         n: number of points.
-        origin, inv_h, dims: the grid (see :func:`assign_cells`); cell size >= 2 max(radius) + margin.
+        origin, inv_h, dims: the grid (see :func:`assign_cells`).
         start, order: output of :func:`counting_sort`.
+        reach: stencil half-width in cells; ``reach`` cells must span 2 max(radius) + margin.
         margin: extra distance beyond contact [m].
         nbr: output neighbour indices, (>= n, K) int32; only the first ``min(count, K)`` are valid.
         count: output true neighbour count per point, (>= n,) int64 (may exceed K: overflow).
@@ -87,19 +88,19 @@ def build_neighbor_lists(x, radius, n, origin, inv_h, dims, start, order, margin
         rp = radius[p]
         ci, cj, ck = cell_coords(px, py, pz, origin, inv_h, dims)
         c = 0
-        for i in range(max(ci - 1, 0), min(ci + 2, dims[0])):
-            for j in range(max(cj - 1, 0), min(cj + 2, dims[1])):
-                # the three cells along z are consecutive in the sorted order: one run
+        for i in range(max(ci - reach, 0), min(ci + reach + 1, dims[0])):
+            for j in range(max(cj - reach, 0), min(cj + reach + 1, dims[1])):
+                # the cells along z are consecutive in the sorted order: one run
                 base = (i * dims[1] + j) * dims[2]
-                for s in range(start[base + max(ck - 1, 0)], start[base + min(ck + 2, dims[2])]):
+                for s in range(start[base + max(ck - reach, 0)], start[base + min(ck + reach + 1, dims[2])]):
                     q = order[s]
                     if q == p:
                         continue
                     dx = x[q, 0] - px
                     dy = x[q, 1] - py
                     dz = x[q, 2] - pz
-                    reach = rp + radius[q] + margin
-                    if dx * dx + dy * dy + dz * dz < reach * reach:
+                    limit = rp + radius[q] + margin
+                    if dx * dx + dy * dy + dz * dz < limit * limit:
                         if c < cap:
                             nbr[p, c] = q
                         c += 1
