@@ -45,6 +45,7 @@ class NeighborGrid:
         self.cell = np.zeros(capacity, dtype=np.int64)
         self.start = np.zeros(self.n_cells + 1, dtype=np.int64)
         self.order = np.zeros(capacity, dtype=np.int64)
+        self._identity = np.arange(capacity, dtype=np.int64)
         self.nbr = np.zeros((capacity, max_neighbors), dtype=np.int32)
         self.count = np.zeros(capacity, dtype=np.int64)
 
@@ -67,13 +68,19 @@ class NeighborGrid:
         assign_cells(x, n, self.origin, self.inv_h, self.dims, self.cell)
         counting_sort(self.cell, n, self.n_cells, self.start, self.order)
 
-    def build(self, x: np.ndarray, radius: np.ndarray, n: int, margin: float) -> None:
+    def build(self, x: np.ndarray, radius: np.ndarray, n: int, margin: float, sorted_: bool = False) -> None:
         """Sort the points, then list the pairs closer than ``r_i + r_j + margin`` [m].
+
+        With ``sorted_`` the sort is skipped: :meth:`sort` ran on exactly these positions and the
+        points were then reordered by it, so they already sit in cell order.
 
         Raises:
             SimulationError: a neighbour list overflowed (raise ``max_neighbors``).
         """
-        self.sort(x, n)
+        if sorted_:
+            self.order[:n] = self._identity[:n]  # the points sit in cell order: the sort is the identity
+        else:
+            self.sort(x, n)
         build_neighbor_lists(
             x, radius, n, self.origin, self.inv_h, self.dims, self.start, self.order, self.reach, margin,
             self.nbr, self.count,

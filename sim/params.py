@@ -97,7 +97,7 @@ class SimParams:
     """Kinetic friction against the bucket plates, at most static."""
 
     # --- neighbour search ------------------------------------------------------------------
-    neighbor_margin: float = _f(0.5, 0.0, 4.0)
+    neighbor_margin: float = _f(0.4, 0.0, 4.0)
     """Extra search distance beyond contact, as a multiple of ``radius`` (dimensionless)."""
     max_neighbors: int = _i(40, 8, 256)
     """Capacity of each particle's neighbour list; overflow raises ``SimulationError``."""

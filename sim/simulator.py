@@ -14,6 +14,7 @@ from sim.errors import SimulationError
 from sim.kernels.neighbors import permute_particles
 from sim.kernels.pbd import (
     all_finite,
+    bounding_box,
     jacobi_pass,
     max_displacement,
     predict,
@@ -99,6 +100,8 @@ class Simulator:
         self._wall_t = np.zeros((capacity, 7))
         self._x_build = np.zeros((capacity, 3))
         self._tmp1 = np.zeros(capacity)
+        self._box_lo = np.zeros(3)
+        self._box_hi = np.zeros(3)
         self._grid_dirty = True
         self.n_neighbor_builds = 0
         self.rng = np.random.default_rng(seed)
@@ -224,11 +227,12 @@ class Simulator:
         s, n = self.state, self.state.n
         # keep particles sorted by cell: neighbours then sit close together in memory
         if n:
-            self.grid.refit(positions[:n].min(axis=0), positions[:n].max(axis=0) + 1e-9)
+            bounding_box(positions, n, self._box_lo, self._box_hi)
+            self.grid.refit(self._box_lo, self._box_hi + 1e-9)
         self.grid.sort(positions, n)
         permute_particles(self.grid.order, n, s.correction, self._tmp1, s.x, s.x_prev, s.x_pred, s.v,
                           s.v_held, s.mass, s.inv_mass, s.radius, s.flags, s.level, s.cooldown)  # fmt: skip
-        self.grid.build(positions, s.radius, n, self.margin)
+        self.grid.build(positions, s.radius, n, self.margin, sorted_=True)
         self._x_build[:n] = positions[:n]
         self._grid_dirty = False
         self.n_neighbor_builds += 1

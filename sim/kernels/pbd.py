@@ -86,6 +86,7 @@ def _particle_correction(i, pos, ref, radius, inv_mass, nbr, count, cooldown, re
     cy = 0.0
     cz = 0.0
     nc = 0
+    soft = recent < math.inf
     k = min(count[i], nbr.shape[1])
     if friction and first:
         for a in range(k):
@@ -100,7 +101,7 @@ def _particle_correction(i, pos, ref, radius, inv_mass, nbr, count, cooldown, re
         rr = ri + radius[j]
         if d2 >= rr * rr:
             continue
-        if cooldown[i] > recent or cooldown[j] > recent:
+        if soft and (cooldown[i] > recent or cooldown[j] > recent):
             s2 = (ref[i, 0] - ref[j, 0]) ** 2 + (ref[i, 1] - ref[j, 1]) ** 2 + (ref[i, 2] - ref[j, 2]) ** 2
             if s2 < rr * rr:
                 rr = math.sqrt(s2)
@@ -157,6 +158,12 @@ def _collide_point(i, px, py, pz, ri, ref, friction, first,
         for a in range(7):
             wall_n[i, a] = 0.0
             wall_t[i, a] = 0.0
+    # fast exit: clear of the floor and walls, and no obstacle or bucket to test
+    if (
+        not has_bucket and obstacles.shape[0] == 0 and pz - lo[2] >= ri
+        and px - lo[0] >= ri and hi[0] - px >= ri and py - lo[1] >= ri and hi[1] - py >= ri
+    ):  # fmt: skip
+        return px, py, pz
     for slot in range(6, -1, -1):
         if slot == 6:
             if not has_bucket:
@@ -269,11 +276,15 @@ def project_colliders(pos, n, radius, lo, hi, obstacles, has_bucket, bucket_boxe
         px = pos[i, 0]
         py = pos[i, 1]
         pz = pos[i, 2]
-        for _ in range(3):  # repeated: a particle in a corner touches two colliders
-            px, py, pz = _collide_point(
+        for _ in range(3):  # repeated while it moves: a particle in a corner touches two colliders
+            qx, qy, qz = _collide_point(
                 i, px, py, pz, radius[i], pos, False, False, lo, hi, 0.0, 0.0, obstacles,
                 has_bucket, bucket_boxes, b_rot, b_trans, b_rot, b_trans, 0.0, 0.0, wall_n, wall_t,
             )  # fmt: skip
+            moved = qx != px or qy != py or qz != pz
+            px, py, pz = qx, qy, qz
+            if not moved:
+                break
         pos[i, 0] = px
         pos[i, 1] = py
         pos[i, 2] = pz
@@ -343,3 +354,15 @@ def max_displacement(x, x_ref, n):
         dz = x[i, 2] - x_ref[i, 2]
         worst = max(worst, dx * dx + dy * dy + dz * dz)
     return math.sqrt(worst)
+
+
+@njit()
+def bounding_box(x, n, lo, hi):
+    """Write the componentwise min and max of the first ``n`` rows of ``x`` into ``lo`` and ``hi``."""
+    for a in range(3):
+        lo[a] = math.inf
+        hi[a] = -math.inf
+    for i in range(n):
+        for a in range(3):
+            lo[a] = min(lo[a], x[i, a])
+            hi[a] = max(hi[a], x[i, a])
