@@ -24,7 +24,7 @@ from sim.kernels.pbd import (
 from sim.kernels.upsample import sphere_cap_heights
 from sim.neighbors import NeighborGrid
 from sim.params import SimParams
-from sim.state import LRView, ParticleState
+from sim.state import FLAG_MOVED, LRView, ParticleState
 from sim.upsample import HRParticles, _check_map_args
 
 #: Phase names of :attr:`Simulator.timings_ms`, as in the paper's Table 1.
@@ -111,11 +111,13 @@ class Simulator:
         self.frame = 0
         self.timings_ms = dict.fromkeys(PHASES, 0.0)
         self.hr: HRParticles | None = None
+        self._hr_force = True
         self.adaptivity = Adaptivity(self) if params.adaptive else None
 
     def enable_hr(self, per_lr: int = 20) -> HRParticles:
         """Sample ``per_lr`` HR grains inside every current LR particle; they move with the LR field."""
         self.hr = HRParticles(self, per_lr, self.rng)
+        self._hr_force = True
         return self.hr
 
     # ------------------------------------------------------------------ particles
@@ -127,6 +129,7 @@ class Simulator:
         radius = np.full(k, self.params.radius) if radius is None else radius
         mass = np.full(k, self.params.base_mass) if mass is None else mass
         self.state.add(x, v, mass, radius)
+        self._hr_force = True
         self.invalidate_neighbors()
 
     def invalidate_neighbors(self) -> None:
@@ -153,6 +156,7 @@ class Simulator:
         if self.controller is not None:
             self.controller(self)
         dt = p.dt
+        np.bitwise_and(self.state.flags[: self.state.n], ~FLAG_MOVED, out=self.state.flags[: self.state.n])
         for _ in range(p.substeps):
             t_ns += self._substep(dt)
         self.time += p.frame_dt
@@ -161,9 +165,12 @@ class Simulator:
             raise SimulationError(f"non-finite LR positions at frame {self.frame}; lower frame_dt or speeds")
         if self.adaptivity is not None:
             self.adaptivity.apply()
+            if self.adaptivity.n_merges or self.adaptivity.n_splits:
+                self._hr_force = True
         t_hr = time.perf_counter()
         if self.hr is not None:
-            self.hr.update(p.frame_dt)
+            self.hr.update(p.frame_dt, force=self._hr_force)
+            self._hr_force = False
             if not all_finite(self.hr.x, self.hr.n):
                 raise SimulationError(f"non-finite HR positions at frame {self.frame}")
         t_end = time.perf_counter()
@@ -217,7 +224,7 @@ class Simulator:
         project_colliders(s.x_pred, n, s.radius, self.domain_lo, self.domain_hi, self.obstacles,
                           has_bucket, self._bucket_boxes, rot1, tr1, *wall_acc)  # fmt: skip
         update_velocities(s.x_pred, s.x_prev, n, dt, p.max_speed, p.sleep_speed, self._wall_n[:, 6], s.v,
-                          s.v_held, s.x)  # fmt: skip
+                          s.v_held, s.x, s.flags, FLAG_MOVED)  # fmt: skip
         if has_bucket:
             bucket.end_substep()
         return t_ns
@@ -348,6 +355,7 @@ class Simulator:
             raise ValueError("restore(): snapshot and simulator disagree on having HR grains")
         xb = np.asarray(snap.get("neighbors_x", np.zeros((0, 3))), dtype=np.float64)
         self.state.restore(lr)
+        self._hr_force = True  # the grains must not rely on a previous frame
         if self.hr is not None:
             self.hr.restore(snap)
         self.invalidate_neighbors()

@@ -8,6 +8,10 @@ import numpy as np
 #: thin layer or near the bucket) and is kept at base resolution.
 FLAG_BOUNDARY = np.int32(1)
 
+#: Bit in :attr:`ParticleState.flags`: the particle moved during the current frame (cleared at
+#: the start of every frame). HR grains next to particles that did not move need no update.
+FLAG_MOVED = np.int32(4)
+
 
 class ParticleState:
     """LR particle arrays of a fixed ``capacity``; the live particles are the first :attr:`n` rows.

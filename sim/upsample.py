@@ -9,8 +9,20 @@ from __future__ import annotations
 
 import numpy as np
 
-from sim.kernels.upsample import advect, gather_sorted, heightmap, reseed_lost, sample_in_spheres, sort_grains
+from sim.kernels.upsample import (
+    advect,
+    gather_sorted,
+    heightmap,
+    mark_active_cells,
+    reseed_lost,
+    sample_in_spheres,
+    sort_grains,
+)
 from sim.neighbors import NeighborGrid
+from sim.state import FLAG_MOVED
+
+#: Corner signs of a box, (8, 3).
+_SIGNS = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)], dtype=np.float64)
 
 
 def unit_ball(rng: np.random.Generator, shape: tuple[int, ...]) -> np.ndarray:
@@ -83,18 +95,22 @@ class HRParticles:
         self._g_count = np.zeros(self.grid.max_cells + 1, dtype=np.int64)
         self._tmp3 = np.zeros((self.n, 3))
         self._tmp1 = np.zeros(self.n)
+        self._active = np.zeros(self.grid.max_cells, dtype=np.uint8)
+        self._near = np.zeros((2, 3))
         self.updates = 0
         self.clip_to_colliders()
 
     def clip_to_colliders(self) -> None:
         """Project grains out of the colliders without moving them otherwise (a zero-length step)."""
-        self._advect(0.0, project_only=True)
+        self._advect(0.0, project_only=True, force=True)
 
-    def update(self, dt: float) -> None:
+    def update(self, dt: float, force: bool = True) -> None:
         """Re-seed grains lost for too long, then advect all grains for ``dt`` [s] by the LR field.
 
         Re-seeding comes first so that the advection's collider projection also covers the
-        re-seeded grains.
+        re-seeded grains. Unless ``force``, grains at rest among LR particles that did not move
+        this frame are skipped (their update would change nothing); the simulator forces a full
+        update after anything that changes the LR set outside a frame (restore, adaptivity).
         """
         lost = self.lost > self.MAX_LOST
         self.n_reseeded = 0
@@ -107,10 +123,11 @@ class HRParticles:
             offsets[lost] = unit_ball(s.rng, (k,))
             self.n_reseeded = reseed_lost(self.x, self.v, self.lost, self.n, self.MAX_LOST, s.state.x, s.state.v,
                                           s.state.radius, s.lr.n, picks, offsets)  # fmt: skip
-        self._advect(dt)
+            force = True
+        self._advect(dt, force=force)
         self.updates += 1
 
-    def _advect(self, dt: float, project_only: bool = False) -> None:
+    def _advect(self, dt: float, project_only: bool = False, force: bool = True) -> None:
         s = self._sim
         st = s.state
         g = self.grid
@@ -124,6 +141,8 @@ class HRParticles:
             g.refit(lo, hi)
         g.sort(st.x, st.n)
         gather_sorted(g.order, st.n, st.x, st.v, st.radius, self._lr_x, self._lr_v, self._lr_r, self._inv_r2)
+        mark_active_cells(g.order, st.n, g.cell, g.dims, st.v, st.flags, FLAG_MOVED, self.reach_cells,
+                          force or project_only, self._active)  # fmt: skip
         if not project_only and self.updates % self.SORT_EVERY == 0:
             sort_grains(self.x, self.v, self.lost, self.alpha, self.n, g.origin, g.inv_h, g.dims, self._g_cell,
                         self._g_count, self._g_order, self._tmp3, self._tmp1)  # fmt: skip
@@ -133,13 +152,24 @@ class HRParticles:
         trans = b.position if has_bucket else np.zeros(3)
         bvel = b.velocity if has_bucket else np.zeros(3)
         omega = b.pitch_rate if has_bucket else 0.0
+        if has_bucket:  # grains near the bucket are always updated: it may have moved
+            corners = b.boxes[:, None, :3] + b.boxes[:, None, 3:] * _SIGNS
+            world = corners.reshape(-1, 3) @ rot.T + trans
+            pad = self.radius + np.linalg.norm(b.velocity) * s.params.frame_dt + abs(omega) * s.params.frame_dt * (
+                b.length + b.height) + 0.01  # fmt: skip
+            self._near[0] = world.min(axis=0) - pad
+            self._near[1] = world.max(axis=0) + pad
+        else:
+            self._near[0] = np.inf
+            self._near[1] = -np.inf
         gravity = np.zeros(3) if project_only else s.gravity
         lost = self.lost.copy() if project_only else self.lost
         v = np.zeros_like(self.v) if project_only else self.v
         advect(self.x, v, lost, self.n, dt, gravity, self._lr_x, self._lr_v, self._lr_r, self._inv_r2, r_max, g.origin,
                g.inv_h, g.dims, g.start, self.reach_cells, self.C2, self.tether, s.domain_lo, s.domain_hi, self.radius,
                s.obstacles, has_bucket,
-               s._bucket_boxes, rot, trans, bvel, omega, self.alpha)  # fmt: skip
+               s._bucket_boxes, rot, trans, bvel, omega, self._active, self._near[0], self._near[1],
+               self.alpha)  # fmt: skip
 
     def heightmap(self, bounds, shape) -> np.ndarray:
         """Surface heights [m] over ``bounds`` = (x_min, y_min, x_max, y_max), (nx, ny) float32.

@@ -291,7 +291,7 @@ def project_colliders(pos, n, radius, lo, hi, obstacles, has_bucket, bucket_boxe
 
 
 @pnjit()
-def update_velocities(x_pred, x_prev, n, dt, max_speed, sleep_speed, bucket_contact, v, v_held, x):
+def update_velocities(x_pred, x_prev, n, dt, max_speed, sleep_speed, bucket_contact, v, v_held, x, flags, moved):
     """Set ``v = (x_pred - x_prev) / dt`` (speed clamped to ``max_speed``) and ``x = x_pred``.
 
     Sleeping: a particle slower than ``sleep_speed`` that the bucket did not touch this substep
@@ -305,6 +305,8 @@ def update_velocities(x_pred, x_prev, n, dt, max_speed, sleep_speed, bucket_cont
         bucket_contact: per particle, the bucket's normal correction this substep [m], (>= n,);
             a particle with a positive value never sleeps.
         v, v_held: outputs [m/s], (>= n, 3).
+        x: positions [m], (>= n, 3): start of the substep on entry, ``x_pred`` on return.
+        flags, moved: a particle whose position changes gets the bit ``moved`` in ``flags``.
     """
     inv_dt = 1.0 / dt
     for i in prange(n):
@@ -330,6 +332,8 @@ def update_velocities(x_pred, x_prev, n, dt, max_speed, sleep_speed, bucket_cont
             v[i, 2] = vz
             for a in range(3):
                 v_held[i, a] = 0.0
+        if x[i, 0] != x_pred[i, 0] or x[i, 1] != x_pred[i, 1] or x[i, 2] != x_pred[i, 2]:
+            flags[i] |= moved
         for a in range(3):
             x[i, a] = x_pred[i, a]
 

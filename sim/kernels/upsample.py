@@ -77,7 +77,7 @@ def _inside_interval(p, v, lo, hi):
 @pnjit(fastmath={"reassoc", "contract", "nsz"})
 def advect(xh, vh, lost, m, dt, gravity, lr_p, lr_v, lr_r, lr_inv_r2, r_max, origin, inv_h, dims, start, reach,
            c2, tether, lo, hi, r_hr, obstacles, has_bucket, bucket_boxes, b_rot, b_trans, b_vel, b_omega,
-           alpha_out):  # fmt: skip
+           active, near_lo, near_hi, alpha_out):  # fmt: skip
     """Move every HR particle by the LR velocity field for one step ``dt`` [s].
 
     For HR particle i and LR neighbour j (support h_j = 3 r_j):
@@ -107,6 +107,11 @@ def advect(xh, vh, lost, m, dt, gravity, lr_p, lr_v, lr_r, lr_inv_r2, r_max, ori
         lo, hi: container corners [m]. r_hr: HR radius [m].
         obstacles: static boxes (B, 6). has_bucket, bucket_boxes, b_rot, b_trans: the bucket pose.
         b_vel: bucket origin velocity (3,) [m/s]. b_omega: bucket pitch rate [rad/s].
+        active: per grid cell, 0 if no LR particle within ``reach`` cells moved since the last
+            update (see :func:`mark_active_cells`). A grain at rest (v = 0), carried by the field
+            (alpha = 0), in an inactive cell and outside the box [near_lo, near_hi] around the
+            bucket would get exactly the same result again, so it is skipped.
+        near_lo, near_hi: (3,) box around the bucket [m].
         alpha_out: output blend factor per HR, (m,).
     """
     lx = lr_p[0]
@@ -120,6 +125,13 @@ def advect(xh, vh, lost, m, dt, gravity, lr_p, lr_v, lr_r, lr_inv_r2, r_max, ori
         py = xh[i, 1]
         pz = xh[i, 2]
         ci, cj, ck = cell_coords(px, py, pz, origin, inv_h, dims)
+        if (
+            active[(ci * dims[1] + cj) * dims[2] + ck] == 0
+            and alpha_out[i] == 0.0 and vh[i, 0] == 0.0 and vh[i, 1] == 0.0 and vh[i, 2] == 0.0
+            and not (near_lo[0] <= px <= near_hi[0] and near_lo[1] <= py <= near_hi[1]
+                     and near_lo[2] <= pz <= near_hi[2])
+        ):  # fmt: skip
+            continue
         wsum = 0.0
         wmax = 0.0
         sx = 0.0
@@ -241,6 +253,34 @@ def gather_sorted(order, n, x, v, r, xs, vs, rs, inv_r2s):
             vs[a, p] = v[q, a]
         rs[p] = r[q]
         inv_r2s[p] = 1.0 / (r[q] * r[q])
+
+
+@njit()
+def mark_active_cells(order, n, cell, dims, v, flags, moved, reach, force, active):
+    """Flag every grid cell within ``reach`` cells of an LR particle that moved or moves.
+
+    ``active`` (>= n_cells,) uint8 is rewritten: 1 where some grain's LR neighbourhood may have
+    changed since the last update (everywhere if ``force``), else 0. Serial and ordered.
+    """
+    n_cells = dims[0] * dims[1] * dims[2]
+    fill = np.uint8(1) if force else np.uint8(0)
+    for c in range(n_cells):
+        active[c] = fill
+    if force:
+        return
+    for p in range(n):
+        q = order[p]
+        if not (flags[q] & moved or v[q, 0] != 0.0 or v[q, 1] != 0.0 or v[q, 2] != 0.0):
+            continue
+        c = cell[q]
+        k = c % dims[2]
+        j = (c // dims[2]) % dims[1]
+        i = c // (dims[1] * dims[2])
+        for a in range(max(i - reach, 0), min(i + reach + 1, dims[0])):
+            for b in range(max(j - reach, 0), min(j + reach + 1, dims[1])):
+                base = (a * dims[1] + b) * dims[2]
+                for kk in range(max(k - reach, 0), min(k + reach + 1, dims[2])):
+                    active[base + kk] = 1
 
 
 @njit()

@@ -95,3 +95,17 @@ def test_snapshot_restore_includes_grains():
     bad["hr_x"] = bad["hr_x"][:-1]
     with pytest.raises(ValueError, match="hr_x"):
         s.restore(bad)
+
+
+@pytest.mark.parametrize("name", ["piling", "excavator"])
+def test_skipping_resting_grains_changes_nothing(name):
+    """Grains at rest among LR particles that did not move are skipped; a full update agrees bit for bit."""
+    runs = []
+    for force in (False, True):
+        s = sim.scenes.build(name, scale=0.1)
+        for _ in range(150):
+            if force:
+                s._hr_force = True
+            s.step(1)
+        runs.append(s.hr.x.copy())
+    np.testing.assert_array_equal(runs[0], runs[1])
