@@ -19,6 +19,7 @@ import numpy as np
 from sim.errors import SimulationError
 from sim.kernels.adaptivity import classify, compact, merge_pairs, pair_for_merge, split_particles
 from sim.neighbors import NeighborGrid
+from sim.state import FLAG_MOVED
 
 
 class Adaptivity:
@@ -89,5 +90,10 @@ class Adaptivity:
             self.n_merges = k
         if self.n_merges or self.n_splits:
             s.invalidate_neighbors()
+            before = st.x[:n].copy()
             s.project_positions()  # a grown or moved particle must not reach into a collider
+            # grains near new or moved particles must be updated (the HR update marks one more
+            # cell of reach, which covers the removed partners' old places)
+            changed = (st.cooldown[:n] == p.adaptive_cooldown) | np.any(st.x[:n] != before, axis=1)
+            st.flags[:n][changed] |= FLAG_MOVED
 

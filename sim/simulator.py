@@ -165,8 +165,6 @@ class Simulator:
             raise SimulationError(f"non-finite LR positions at frame {self.frame}; lower frame_dt or speeds")
         if self.adaptivity is not None:
             self.adaptivity.apply()
-            if self.adaptivity.n_merges or self.adaptivity.n_splits:
-                self._hr_force = True
         t_hr = time.perf_counter()
         if self.hr is not None:
             self.hr.update(p.frame_dt, force=self._hr_force)

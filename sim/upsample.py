@@ -141,7 +141,8 @@ class HRParticles:
             g.refit(lo, hi)
         g.sort(st.x, st.n)
         gather_sorted(g.order, st.n, st.x, st.v, st.radius, self._lr_x, self._lr_v, self._lr_r, self._inv_r2)
-        mark_active_cells(g.order, st.n, g.cell, g.dims, st.v, st.flags, FLAG_MOVED, self.reach_cells,
+        # one cell more than the stencil: also covers places LR particles left by merging
+        mark_active_cells(g.order, st.n, g.cell, g.dims, st.v, st.flags, FLAG_MOVED, self.reach_cells + 1,
                           force or project_only, self._active)  # fmt: skip
         if not project_only and self.updates % self.SORT_EVERY == 0:
             sort_grains(self.x, self.v, self.lost, self.alpha, self.n, g.origin, g.inv_h, g.dims, self._g_cell,

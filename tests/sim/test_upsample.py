@@ -97,12 +97,12 @@ def test_snapshot_restore_includes_grains():
         s.restore(bad)
 
 
-@pytest.mark.parametrize("name", ["piling", "excavator"])
-def test_skipping_resting_grains_changes_nothing(name):
+@pytest.mark.parametrize(("name", "adaptive"), [("piling", False), ("excavator", False), ("compact_box", True)])
+def test_skipping_resting_grains_changes_nothing(name, adaptive):
     """Grains at rest among LR particles that did not move are skipped; a full update agrees bit for bit."""
     runs = []
     for force in (False, True):
-        s = sim.scenes.build(name, scale=0.1)
+        s = sim.scenes.build(name, scale=0.1, adaptive=adaptive)
         for _ in range(150):
             if force:
                 s._hr_force = True
