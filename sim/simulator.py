@@ -219,10 +219,9 @@ class Simulator:
                         p.bucket_friction_static, p.bucket_friction_kinetic, *wall_acc, False, s.x_pred,
                         s.correction)  # fmt: skip
             s.x_pred, s.correction = s.correction, s.x_pred
-        project_colliders(s.x_pred, n, s.radius, self.domain_lo, self.domain_hi, self.obstacles,
-                          has_bucket, self._bucket_boxes, rot1, tr1, *wall_acc)  # fmt: skip
         update_velocities(s.x_pred, s.x_prev, n, dt, p.max_speed, p.sleep_speed, self._wall_n[:, 6], s.v,
-                          s.v_held, s.x, s.flags, FLAG_MOVED)  # fmt: skip
+                          s.v_held, s.x, s.flags, FLAG_MOVED, s.radius, self.domain_lo, self.domain_hi,
+                          self.obstacles, has_bucket, self._bucket_boxes, rot1, tr1, *wall_acc)  # fmt: skip
         if has_bucket:
             bucket.end_substep()
         return t_ns

@@ -268,31 +268,40 @@ def jacobi_pass(src, ref, n, radius, inv_mass, nbr, count, cooldown, recent, fri
         dst[i, 2] = pz
 
 
+@njit(inline="always")
+def _project_point(i, px, py, pz, ri, lo, hi, obstacles, has_bucket, bucket_boxes, b_rot, b_trans, wall_n, wall_t):
+    """Hard push-out (no friction) of one particle from the bucket, obstacles and container."""
+    for _ in range(3):  # repeated while it moves: a particle in a corner touches two colliders
+        qx, qy, qz = _collide_point(
+            i, px, py, pz, ri, wall_n, False, False, lo, hi, 0.0, 0.0, obstacles,
+            has_bucket, bucket_boxes, b_rot, b_trans, b_rot, b_trans, 0.0, 0.0, wall_n, wall_t,
+        )  # fmt: skip
+        moved = qx != px or qy != py or qz != pz
+        px, py, pz = qx, qy, qz
+        if not moved:
+            break
+    return px, py, pz
+
+
 @pnjit()
 def project_colliders(pos, n, radius, lo, hi, obstacles, has_bucket, bucket_boxes, b_rot, b_trans,
                       wall_n, wall_t):  # fmt: skip
     """Hard push-out (no friction) of every particle from the bucket, obstacles and container."""
     for i in prange(n):
-        px = pos[i, 0]
-        py = pos[i, 1]
-        pz = pos[i, 2]
-        for _ in range(3):  # repeated while it moves: a particle in a corner touches two colliders
-            qx, qy, qz = _collide_point(
-                i, px, py, pz, radius[i], pos, False, False, lo, hi, 0.0, 0.0, obstacles,
-                has_bucket, bucket_boxes, b_rot, b_trans, b_rot, b_trans, 0.0, 0.0, wall_n, wall_t,
-            )  # fmt: skip
-            moved = qx != px or qy != py or qz != pz
-            px, py, pz = qx, qy, qz
-            if not moved:
-                break
+        px, py, pz = _project_point(i, pos[i, 0], pos[i, 1], pos[i, 2], radius[i], lo, hi, obstacles, has_bucket,
+                                    bucket_boxes, b_rot, b_trans, wall_n, wall_t)  # fmt: skip
         pos[i, 0] = px
         pos[i, 1] = py
         pos[i, 2] = pz
 
 
 @pnjit()
-def update_velocities(x_pred, x_prev, n, dt, max_speed, sleep_speed, bucket_contact, v, v_held, x, flags, moved):
-    """Set ``v = (x_pred - x_prev) / dt`` (speed clamped to ``max_speed``) and ``x = x_pred``.
+def update_velocities(x_pred, x_prev, n, dt, max_speed, sleep_speed, bucket_contact, v, v_held, x, flags, moved,
+                      radius, lo, hi, obstacles, has_bucket, bucket_boxes, b_rot, b_trans, wall_n, wall_t):  # fmt: skip
+    """Project out of the colliders, then ``v = (x_pred - x_prev) / dt`` (clamped) and ``x = x_pred``.
+
+    The projection (:func:`project_colliders`, fused here to save a pass over the particles)
+    guarantees that no particle ends the substep inside a collider.
 
     Sleeping: a particle slower than ``sleep_speed`` that the bucket did not touch this substep
     stays at its start position with ``v = 0``, and its computed velocity is held back in
@@ -307,9 +316,16 @@ def update_velocities(x_pred, x_prev, n, dt, max_speed, sleep_speed, bucket_cont
         v, v_held: outputs [m/s], (>= n, 3).
         x: positions [m], (>= n, 3): start of the substep on entry, ``x_pred`` on return.
         flags, moved: a particle whose position changes gets the bit ``moved`` in ``flags``.
+        radius, lo, hi, obstacles, has_bucket, bucket_boxes, b_rot, b_trans, wall_n, wall_t: the
+            colliders at the end of the substep (see :func:`project_colliders`).
     """
     inv_dt = 1.0 / dt
     for i in prange(n):
+        px, py, pz = _project_point(i, x_pred[i, 0], x_pred[i, 1], x_pred[i, 2], radius[i], lo, hi, obstacles,
+                                    has_bucket, bucket_boxes, b_rot, b_trans, wall_n, wall_t)  # fmt: skip
+        x_pred[i, 0] = px
+        x_pred[i, 1] = py
+        x_pred[i, 2] = pz
         vx = (x_pred[i, 0] - x_prev[i, 0]) * inv_dt
         vy = (x_pred[i, 1] - x_prev[i, 1]) * inv_dt
         vz = (x_pred[i, 2] - x_prev[i, 2]) * inv_dt
