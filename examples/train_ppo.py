@@ -72,6 +72,35 @@ def learning_curve(monitor_dir: pathlib.Path, png: pathlib.Path) -> None:
     plt.close(fig)
 
 
+def evaluate_against_baselines(model_path: str, episodes: int, out: pathlib.Path) -> int:
+    """Evaluate a saved PPO model, the random policy and the scripted excavator on the same seeds."""
+    from stable_baselines3 import PPO
+
+    from gran_env.scripted import ScriptedExcavator
+
+    model = PPO.load(model_path, device="cpu")
+    scripted: dict = {}
+
+    def scripted_policy(obs, env):
+        if env not in scripted:
+            scripted[env] = ScriptedExcavator(env)
+        ctrl = scripted[env]
+        if env.unwrapped._steps == 0:
+            ctrl.reset()
+        return ctrl.act()
+
+    result = {
+        "model": str(model_path),
+        "ppo": evaluate(lambda obs, env: model.predict(obs, deterministic=True)[0], episodes),
+        "random": evaluate(lambda obs, env: env.action_space.sample(), episodes),
+        "scripted": evaluate(scripted_policy, episodes),
+    }
+    print(json.dumps(result, indent=2))
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "comparison.json").write_text(json.dumps(result, indent=2) + "\n")
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     """Command-line entry point."""
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -83,7 +112,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--eval-episodes", type=int, default=20)
     ap.add_argument("--out", default="runs/ppo")
     ap.add_argument("--no-progress", action="store_true")
+    ap.add_argument("--evaluate", metavar="MODEL", help="skip training: evaluate this saved model against the "
+                    "random and scripted baselines on --eval-episodes seeded episodes")  # fmt: skip
     args = ap.parse_args(argv)
+    if args.evaluate:
+        return evaluate_against_baselines(args.evaluate, args.eval_episodes, pathlib.Path(args.out))
 
     from stable_baselines3 import PPO
     from stable_baselines3.common.callbacks import CheckpointCallback, EvalCallback
