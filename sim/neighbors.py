@@ -82,7 +82,7 @@ class NeighborGrid:
         else:
             self.sort(x, n)
         build_neighbor_lists(
-            x, radius, n, self.origin, self.inv_h, self.dims, self.start, self.order, self.reach, margin,
+            x, radius, n, self.origin, self.inv_h, self.dims, self.start, self.order, sorted_, self.reach, margin,
             self.nbr, self.count,
         )  # fmt: skip
         if n and int(self.count[:n].max()) > self.nbr.shape[1]:

@@ -63,7 +63,7 @@ def counting_sort(cell, n, n_cells, start, order):
 
 
 @pnjit()
-def build_neighbor_lists(x, radius, n, origin, inv_h, dims, start, order, reach, margin, nbr, count):
+def build_neighbor_lists(x, radius, n, origin, inv_h, dims, start, order, identity, reach, margin, nbr, count):
     """List, for every point, the other points closer than the sum of radii plus ``margin``.
 
     Gather form: each point writes only its own row. Rows list neighbours in ascending cell and
@@ -75,6 +75,7 @@ def build_neighbor_lists(x, radius, n, origin, inv_h, dims, start, order, reach,
         n: number of points.
         origin, inv_h, dims: the grid (see :func:`assign_cells`).
         start, order: output of :func:`counting_sort`.
+        identity: the points are already in cell order (``order`` is the identity).
         reach: stencil half-width in cells; ``reach`` cells must span 2 max(radius) + margin.
         margin: extra distance beyond contact [m].
         nbr: output neighbour indices, (>= n, K) int32; only the first ``min(count, K)`` are valid.
@@ -93,7 +94,7 @@ def build_neighbor_lists(x, radius, n, origin, inv_h, dims, start, order, reach,
                 # the cells along z are consecutive in the sorted order: one run
                 base = (i * dims[1] + j) * dims[2]
                 for s in range(start[base + max(ck - reach, 0)], start[base + min(ck + reach + 1, dims[2])]):
-                    q = order[s]
+                    q = s if identity else order[s]
                     if q == p:
                         continue
                     dx = x[q, 0] - px

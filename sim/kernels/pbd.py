@@ -88,11 +88,11 @@ def _particle_correction(i, pos, ref, radius, inv_mass, nbr, count, cooldown, re
     nc = 0
     soft = recent < math.inf
     k = min(count[i], nbr.shape[1])
-    if friction and first:
-        for a in range(k):
+    reset = friction and first  # the accumulators start afresh every substep
+    for a in range(k):
+        if reset:
             pair_n[i, a] = 0.0
             pair_t[i, a] = 0.0
-    for a in range(k):
         j = nbr[i, a]
         dx = px - pos[j, 0]
         dy = py - pos[j, 1]
