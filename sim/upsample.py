@@ -96,6 +96,7 @@ class HRParticles:
         self._tmp3 = np.zeros((self.n, 3))
         self._tmp1 = np.zeros(self.n)
         self._active = np.zeros(self.grid.max_cells, dtype=np.uint8)
+        self._keep = np.zeros(self.n, dtype=np.bool_)
         self._near = np.zeros((2, 3))
         self.updates = 0
         self.clip_to_colliders()
@@ -187,7 +188,8 @@ class HRParticles:
         out = np.empty((nx, ny), dtype=np.float32)
         heightmap(self.x, self.n, self.radius, self.alpha, x0, y0, x1, y1, nx, ny, s.domain_lo[2], has_bucket,
                   s._bucket_boxes, b.rotation if has_bucket else np.eye(3),
-                  b.position if has_bucket else np.zeros(3), self._load_box, np.empty_like(out), out)  # fmt: skip
+                  b.position if has_bucket else np.zeros(3), self._load_box, self._keep, np.empty_like(out),
+                  out)  # fmt: skip
         return out
 
     def snapshot(self) -> dict[str, np.ndarray]:

@@ -338,7 +338,7 @@ def reseed_lost(xh, vh, lost, m, max_lost, lr_x, lr_v, lr_r, n_lr, picks, offset
 
 @njit()
 def heightmap(xh, m, r_hr, alpha, x0, y0, x1, y1, nx, ny, floor, has_bucket, bucket_boxes, b_rot, b_trans,
-              load_box, scratch, out):  # fmt: skip
+              load_box, keep, scratch, out):  # fmt: skip
     """Surface height field [m] from HR grains: a sphere-cap splat of every grain.
 
     Each grain raises the cells it reaches to the top of its sphere (radius ``r_hr``), so the
@@ -348,13 +348,17 @@ def heightmap(xh, m, r_hr, alpha, x0, y0, x1, y1, nx, ny, floor, has_bucket, buc
     half extents, (1, 6)) are left out, so the map shows the terrain. Cells that no grain
     reaches hold ``floor``, except isolated holes, which :func:`fill_holes` closes.
 
+    Two passes, exact: the first raises each grain's own cell to its top (z + r, no square
+    root); the second splats only grains that could still raise one of the cells they reach
+    (most grains lie below the surface and are skipped).
+
     Args:
         xh: HR positions [m], (>= m, 3). m: count. r_hr: HR radius [m]. alpha: (>= m,).
         x0, y0, x1, y1: covered rectangle [m]. nx, ny: cells along x and y.
         floor: height of empty cells [m].
         has_bucket, bucket_boxes, b_rot, b_trans: the bucket pose (for the in-bucket test).
         load_box: (1, 6) body-frame box of the bucket's inner volume.
-        scratch: (nx, ny) float32 work array.
+        keep: scratch (>= m,) bool. scratch: (nx, ny) float32 work array.
         out: output (nx, ny) float32.
     """
     for a in range(nx):
@@ -362,14 +366,38 @@ def heightmap(xh, m, r_hr, alpha, x0, y0, x1, y1, nx, ny, floor, has_bucket, buc
             out[a, b] = floor
     hx = (x1 - x0) / nx
     hy = (y1 - y0) / ny
+    ix = 1.0 / hx
+    iy = 1.0 / hy
     for i in range(m):
-        if alpha[i] >= 1.0:
-            continue
-        if has_bucket:
+        ok = alpha[i] < 1.0
+        if ok and has_bucket:
             phi, _, _, _ = rigid_sdf(xh[i, 0], xh[i, 1], xh[i, 2], load_box, b_rot, b_trans)
-            if phi <= 0.0:
-                continue
-        _splat_sphere(out, xh[i, 0], xh[i, 1], xh[i, 2], r_hr, x0, y0, hx, hy, nx, ny)
+            ok = phi > 0.0
+        keep[i] = ok
+        if ok:
+            fa = (xh[i, 0] - x0) * ix
+            fb = (xh[i, 1] - y0) * iy
+            if 0.0 <= fa < nx and 0.0 <= fb < ny:  # truncation is the floor here
+                a = int(fa)
+                b = int(fb)
+                out[a, b] = max(out[a, b], xh[i, 2] + r_hr)
+    ra = r_hr * ix
+    rb = r_hr * iy
+    for i in range(m):
+        if not keep[i]:
+            continue
+        fa = (xh[i, 0] - x0) * ix
+        fb = (xh[i, 1] - y0) * iy
+        if fa + ra < 0.0 or fb + rb < 0.0 or fa - ra >= nx or fb - rb >= ny:
+            continue  # reaches no cell of the map
+        top = xh[i, 2] + r_hr
+        higher = False
+        for a in range(int(max(fa - ra, 0.0)), min(int(fa + ra), nx - 1) + 1):
+            for b in range(int(max(fb - rb, 0.0)), min(int(fb + rb), ny - 1) + 1):
+                if out[a, b] < top:
+                    higher = True
+        if higher:
+            _splat_sphere(out, xh[i, 0], xh[i, 1], xh[i, 2], r_hr, x0, y0, hx, hy, nx, ny)
     fill_holes(out, floor, scratch)
 
 
