@@ -45,7 +45,8 @@ def main(argv: list[str] | None = None) -> int:
             obs, reward, terminated, truncated, info = env.step(policy.act())
             steps += 1
             t1 = time.perf_counter()
-            sim_time += t1 - t0
+            if steps > 1:  # the first step loads or compiles the numba kernels
+                sim_time += t1 - t0
             if args.out and steps % args.every == 0:
                 frames.append(env.render())
             t0 = time.perf_counter()
@@ -56,7 +57,9 @@ def main(argv: list[str] | None = None) -> int:
     dug = info["total_mass"] - info["mass_in_bed"]
     print(f"dug {dug:.2f} kg from the bed, dumped {info['mass_dumped']:.2f} kg of a {info['target_mass']:.2f} kg "
           f"target (success: {info['success']}), spilled {info['mass_spilled']:.2f} kg")  # fmt: skip
-    print(f"{steps} steps in {sim_time:.2f} s of env time: {steps / sim_time:.1f} env steps per second "
+    timed = max(steps - 1, 1)
+    print(f"{timed} steps after the first in {sim_time:.2f} s of env time: {timed / max(sim_time, 1e-9):.1f} "
+          "env steps per second "
           f"({info['n_lr']} LR particles, {info['n_hr']} HR grains)")  # fmt: skip
     if args.out:
         fps = env.metadata["render_fps"] / args.every
