@@ -109,3 +109,30 @@ def test_skipping_resting_grains_changes_nothing(name, adaptive):
             s.step(1)
         runs.append(s.hr.x.copy())
     np.testing.assert_array_equal(runs[0], runs[1])
+
+
+def test_settled_pile_heightmap_matches_the_lr_surface_and_grains_do_not_drift():
+    """Piling (scale 0.2), 5 s: HR map within half a base radius RMS of the LR surface, no drift."""
+    s = sim.scenes.build("piling", scale=0.2)
+
+    def nn_median(x):
+        idx = np.random.default_rng(0).choice(len(x), 1500, replace=False)
+        d = np.linalg.norm(x[idx, None] - x[None], axis=-1)
+        d[d == 0] = np.inf
+        return np.median(d.min(axis=1))
+
+    before = nn_median(s.hr.x)
+    s.step(300)
+    after = nn_median(s.hr.x)
+    assert after >= 0.7 * before  # the median spacing shrinks by at most 30 %
+    lr = s.lr
+    gap = (np.linalg.norm(s.hr.x[:, None] - lr.x[None], axis=-1) - lr.radius[None]).min(axis=1)
+    assert np.mean(gap > 2 * s.params.radius) < 0.01
+    c = lr.x[:, :2].mean(axis=0)
+    ext = np.max(np.hypot(*(lr.x[:, :2] - c).T)) + 0.05
+    bounds = (c[0] - ext, c[1] - ext, c[0] + ext, c[1] + ext)
+    cells = int(2 * ext / (1.4 * s.params.radius))
+    hr_map = s.heightmap(bounds, (cells, cells))
+    lr_map = s.surface_heights(bounds, (cells, cells))
+    covered = lr_map > 1e-3
+    assert np.sqrt(np.mean((hr_map - lr_map)[covered] ** 2)) <= 0.5 * s.params.radius
