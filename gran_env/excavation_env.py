@@ -98,7 +98,9 @@ class ExcavationEnv(gym.Env, EzPickle):
     ## Rewards
     With T the target mass (``target_loads`` nominal bucket loads):
     ``r = dump_weight * d(dumped) / T + carry_weight * d(in_bucket) / T
-    - spill_weight * d(spilled) / T - effort_weight * mean(a^2) + success_bonus * [target reached]``.
+    - spill_weight * d(spilled) / T - effort_weight * mean(a^2) + success_bonus * [target reached]
+    + progress_weight * d(load * progress) / T`` (the last, a potential-based shaping, is off by
+    default).
     ``info["reward_terms"]`` holds every term; they sum to the reward.
 
     ## Starting State
@@ -228,8 +230,8 @@ class ExcavationEnv(gym.Env, EzPickle):
         if diverged:
             self._diverged = True
             obs = self._last_obs
-            terms = {"reward_dump": 0.0, "reward_carry": 0.0, "reward_spill": 0.0, "reward_effort": 0.0,
-                     "reward_success": 0.0}  # fmt: skip
+            terms = dict.fromkeys(("reward_dump", "reward_carry", "reward_spill", "reward_effort",
+                                   "reward_success", "reward_progress"), 0.0)  # fmt: skip
             info = self._get_info(terms)
             info["diverged"] = True
             return obs, 0.0, True, False, info

@@ -7,7 +7,7 @@ import numpy as np
 
 def dump_reward_terms(before: dict, after: dict, action: np.ndarray, target: float, dump_weight: float,
                       carry_weight: float, spill_weight: float, effort_weight: float, success_bonus: float,
-                      reached: bool) -> dict[str, float]:  # fmt: skip
+                      reached: bool, progress_weight: float = 0.0) -> dict[str, float]:  # fmt: skip
     """Terms of the dump task's step reward (their sum is the reward).
 
     With masses normalised by the target mass T:
@@ -18,6 +18,9 @@ def dump_reward_terms(before: dict, after: dict, action: np.ndarray, target: flo
     - ``reward_spill`` = -spill_weight * (spilled' - spilled) / T
     - ``reward_effort`` = -effort_weight * mean(action^2)
     - ``reward_success`` = success_bonus on the step the target is first reached
+    - ``reward_progress`` = progress_weight * (load_progress' - load_progress) / T, with
+      load_progress = mass in bucket * progress of the bucket toward the zone in [0, 1]
+      (potential-based shaping: it changes no optimal policy; off by default)
     """
     inv = 1.0 / target
     return {
@@ -26,4 +29,5 @@ def dump_reward_terms(before: dict, after: dict, action: np.ndarray, target: flo
         "reward_spill": -spill_weight * (after["mass_spilled"] - before["mass_spilled"]) * inv,
         "reward_effort": -effort_weight * float(np.mean(np.square(action))),
         "reward_success": success_bonus if reached else 0.0,
+        "reward_progress": progress_weight * (after["load_progress"] - before["load_progress"]) * inv,
     }

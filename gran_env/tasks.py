@@ -56,7 +56,12 @@ class DumpTask(Task):
         self.target = config.target_loads * self.nominal_load
 
     def measure(self, sim) -> dict[str, float]:
-        """Masses [kg] in the bucket, dumped, in the bed and spilled, and their total."""
+        """Masses [kg] in the bucket, dumped, in the bed and spilled, their total, and load progress.
+
+        Load progress is the mass in the bucket [kg] times the bucket's progress toward the zone
+        in [0, 1]: half its height from the bed to above the divider, half its way from the bin
+        to the zone.
+        """
         x, m = sim.lr.x, sim.lr.mass
         lay = self.layout
         in_bucket = sim.bucket.inside(x)
@@ -68,7 +73,13 @@ class DumpTask(Task):
         place = np.where(in_bucket, 0, np.where(in_zone, 1, np.where(in_bin, 2, 3)))
         # on a 2^-32 kg grid: the four parts then add up exactly, in any order
         parts = np.round(np.bincount(place, weights=m, minlength=4) * MASS_GRID) / MASS_GRID
+        b = sim.bucket
+        lift = lay.divider_height + 0.05
+        height = np.clip((b.position[2] - lay.bed_depth) / max(lift - lay.bed_depth, 1e-9), 0.0, 1.0)
+        zone_mid = 0.5 * (lay.zone_x[0] + lay.zone_x[1])
+        travel = np.clip((b.position[0] - lay.bin_x[0]) / (zone_mid - lay.bin_x[0]), 0.0, 1.0)
         return {
+            "load_progress": float(parts[0]) * 0.5 * float(height + travel),
             "mass_in_bucket": float(parts[0]),
             "mass_dumped": float(parts[1]),
             "mass_in_bed": float(parts[2]),
@@ -81,7 +92,7 @@ class DumpTask(Task):
         c = self.config
         terms = dump_reward_terms(
             before, after, action, self.target, c.dump_weight, c.carry_weight, c.spill_weight, c.effort_weight,
-            c.success_bonus, self.success(after) and not self.success(before),
+            c.success_bonus, self.success(after) and not self.success(before), c.progress_weight,
         )  # fmt: skip
         return float(sum(terms.values())), terms
 

@@ -4,8 +4,8 @@ import pytest
 from gran_env.rewards import dump_reward_terms
 
 
-def _m(bucket=0.0, dumped=0.0, spilled=0.0):
-    return {"mass_in_bucket": bucket, "mass_dumped": dumped, "mass_spilled": spilled}
+def _m(bucket=0.0, dumped=0.0, spilled=0.0, progress=0.0):
+    return {"mass_in_bucket": bucket, "mass_dumped": dumped, "mass_spilled": spilled, "load_progress": progress}
 
 
 def test_terms_follow_the_documented_formula():
@@ -23,3 +23,12 @@ def test_lifting_then_dumping_nets_only_the_dump_reward():
     lift = dump_reward_terms(_m(), _m(bucket=1.0), a, 1.0, 10.0, 2.0, 5.0, 0.0, 0.0, False)
     dump = dump_reward_terms(_m(bucket=1.0), _m(dumped=1.0), a, 1.0, 10.0, 2.0, 5.0, 0.0, 0.0, False)
     assert sum(lift.values()) + sum(dump.values()) == pytest.approx(10.0)
+
+
+def test_progress_shaping_is_a_potential_difference():
+    a = np.zeros(3)
+    up = dump_reward_terms(_m(1.0, progress=0.2), _m(1.0, progress=0.7), a, 2.0, 0, 0, 0, 0, 0, False, 4.0)
+    assert up["reward_progress"] == pytest.approx(4.0 * 0.5 / 2.0)
+    back = dump_reward_terms(_m(1.0, progress=0.7), _m(1.0, progress=0.2), a, 2.0, 0, 0, 0, 0, 0, False, 4.0)
+    assert up["reward_progress"] + back["reward_progress"] == pytest.approx(0.0)
+    assert dump_reward_terms(_m(), _m(progress=1.0), a, 1.0, 0, 0, 0, 0, 0, False)["reward_progress"] == 0.0
