@@ -112,6 +112,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--eval-episodes", type=int, default=20)
     ap.add_argument("--out", default="runs/ppo")
     ap.add_argument("--no-progress", action="store_true")
+    ap.add_argument("--progress-weight", type=float, default=0.0,
+                    help="env option progress_weight: potential-based shaping toward the dump zone (0 = off)")
     ap.add_argument("--evaluate", metavar="MODEL", help="skip training: evaluate this saved model against the "
                     "random and scripted baselines on --eval-episodes seeded episodes")  # fmt: skip
     args = ap.parse_args(argv)
@@ -129,8 +131,10 @@ def main(argv: list[str] | None = None) -> int:
     vec_cls = SubprocVecEnv if args.n_envs > 1 else DummyVecEnv
     vec_kwargs = {"start_method": "spawn"} if args.n_envs > 1 else None
     env = make_vec_env(env_id, n_envs=args.n_envs, seed=args.seed, vec_env_cls=vec_cls, vec_env_kwargs=vec_kwargs,
-                       monitor_dir=str(out / "monitor"), env_kwargs={"num_threads": 1})  # fmt: skip
-    eval_env = make_vec_env(env_id, n_envs=1, seed=args.seed + 10_000)
+                       monitor_dir=str(out / "monitor"),
+                       env_kwargs={"num_threads": 1, "progress_weight": args.progress_weight})  # fmt: skip
+    eval_env = make_vec_env(env_id, n_envs=1, seed=args.seed + 10_000,
+                            env_kwargs={"progress_weight": args.progress_weight})  # fmt: skip
     tensorboard = str(out / "tb") if importlib.util.find_spec("tensorboard") else None
     model = PPO("MultiInputPolicy", env, n_steps=args.n_steps, batch_size=128, n_epochs=5, learning_rate=3e-4,
                 gamma=0.99, gae_lambda=0.95, ent_coef=0.005, clip_range=0.2, seed=args.seed, verbose=0,
