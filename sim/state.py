@@ -4,10 +4,6 @@ from __future__ import annotations
 
 import numpy as np
 
-#: Bit in :attr:`ParticleState.flags`: the particle is classified as boundary (surface, isolated,
-#: thin layer or near the bucket) and is kept at base resolution.
-FLAG_BOUNDARY = np.int32(1)
-
 #: Bit in :attr:`ParticleState.flags`: the particle moved during the current frame (cleared at
 #: the start of every frame). HR grains next to particles that did not move need no update.
 FLAG_MOVED = np.int32(4)
