@@ -72,13 +72,18 @@ def learning_curve(monitor_dir: pathlib.Path, png: pathlib.Path) -> None:
     plt.close(fig)
 
 
-def evaluate_against_baselines(model_path: str, episodes: int, out: pathlib.Path) -> int:
-    """Evaluate a saved PPO model, the random policy and the scripted excavator on the same seeds."""
+def evaluate_against_baselines(model, episodes: int, out: pathlib.Path, extra: dict | None = None) -> dict:
+    """Evaluate a PPO model (or a saved one's path), the random policy and the scripted excavator.
+
+    All run on the same seeded episodes; the PPO policy both deterministic and sampled. The result
+    is printed and written to ``out/evaluation.json``.
+    """
     from stable_baselines3 import PPO
 
     from gran_env.scripted import ScriptedExcavator
 
-    model = PPO.load(model_path, device="cpu")
+    if not isinstance(model, PPO):
+        model = PPO.load(model, device="cpu")
     scripted: dict = {}
 
     def scripted_policy(obs, env):
@@ -89,16 +94,17 @@ def evaluate_against_baselines(model_path: str, episodes: int, out: pathlib.Path
             ctrl.reset()
         return ctrl.act()
 
-    result = {
-        "model": str(model_path),
-        "ppo": evaluate(lambda obs, env: model.predict(obs, deterministic=True)[0], episodes),
+    result = dict(extra or {})
+    result.update({
+        "ppo_deterministic": evaluate(lambda obs, env: model.predict(obs, deterministic=True)[0], episodes),
+        "ppo_stochastic": evaluate(lambda obs, env: model.predict(obs, deterministic=False)[0], episodes),
         "random": evaluate(lambda obs, env: env.action_space.sample(), episodes),
         "scripted": evaluate(scripted_policy, episodes),
-    }
+    })  # fmt: skip
     print(json.dumps(result, indent=2))
     out.mkdir(parents=True, exist_ok=True)
-    (out / "comparison.json").write_text(json.dumps(result, indent=2) + "\n")
-    return 0
+    (out / "evaluation.json").write_text(json.dumps(result, indent=2) + "\n")
+    return result
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -112,13 +118,15 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--eval-episodes", type=int, default=20)
     ap.add_argument("--out", default="runs/ppo")
     ap.add_argument("--no-progress", action="store_true")
-    ap.add_argument("--progress-weight", type=float, default=0.0,
-                    help="env option progress_weight: potential-based shaping toward the dump zone (0 = off)")
+    ap.add_argument("--progress-weight", type=float, default=None,
+                    help="env option progress_weight: potential-based shaping toward the dump zone "
+                    "(0 = off; default: the env's default)")
     ap.add_argument("--evaluate", metavar="MODEL", help="skip training: evaluate this saved model against the "
                     "random and scripted baselines on --eval-episodes seeded episodes")  # fmt: skip
     args = ap.parse_args(argv)
     if args.evaluate:
-        return evaluate_against_baselines(args.evaluate, args.eval_episodes, pathlib.Path(args.out))
+        evaluate_against_baselines(args.evaluate, args.eval_episodes, pathlib.Path(args.out), {"model": args.evaluate})
+        return 0
 
     from stable_baselines3 import PPO
     from stable_baselines3.common.callbacks import CheckpointCallback, EvalCallback
@@ -130,11 +138,10 @@ def main(argv: list[str] | None = None) -> int:
     env_id = "gran_env:GranEnv/Excavate-v0"  # imports gran_env in every worker process
     vec_cls = SubprocVecEnv if args.n_envs > 1 else DummyVecEnv
     vec_kwargs = {"start_method": "spawn"} if args.n_envs > 1 else None
+    options = {} if args.progress_weight is None else {"progress_weight": args.progress_weight}
     env = make_vec_env(env_id, n_envs=args.n_envs, seed=args.seed, vec_env_cls=vec_cls, vec_env_kwargs=vec_kwargs,
-                       monitor_dir=str(out / "monitor"),
-                       env_kwargs={"num_threads": 1, "progress_weight": args.progress_weight})  # fmt: skip
-    eval_env = make_vec_env(env_id, n_envs=1, seed=args.seed + 10_000,
-                            env_kwargs={"progress_weight": args.progress_weight})  # fmt: skip
+                       monitor_dir=str(out / "monitor"), env_kwargs={"num_threads": 1, **options})  # fmt: skip
+    eval_env = make_vec_env(env_id, n_envs=1, seed=args.seed + 10_000, env_kwargs=options)
     tensorboard = str(out / "tb") if importlib.util.find_spec("tensorboard") else None
     model = PPO("MultiInputPolicy", env, n_steps=args.n_steps, batch_size=128, n_epochs=5, learning_rate=3e-4,
                 gamma=0.99, gae_lambda=0.95, ent_coef=0.005, clip_range=0.2, seed=args.seed, verbose=0,
@@ -151,12 +158,7 @@ def main(argv: list[str] | None = None) -> int:
     eval_env.close()
     learning_curve(out / "monitor", out / "learning_curve.png")
 
-    def ppo_policy(obs, env):
-        return model.predict(obs, deterministic=True)[0]
-
-    result = {"timesteps": args.timesteps, "ppo": evaluate(ppo_policy, args.eval_episodes)}
-    print(json.dumps(result, indent=2))
-    (out / "evaluation.json").write_text(json.dumps(result, indent=2) + "\n")
+    evaluate_against_baselines(model, args.eval_episodes, out, {"timesteps": args.timesteps})
     return 0
 
 

@@ -76,6 +76,9 @@ class Adaptivity:
                     f"splitting {k} particles would exceed the LR capacity {st.capacity} ({n} live)"
                 )
             self.status[n:new_n] = 1
+            # the appended children take over the parent's frame-start ball (see ParticleState.r_frame)
+            st.x_frame[n:new_n] = st.x_frame[:n][heavy]
+            st.r_frame[n:new_n] = st.r_frame[:n][heavy]
             self.n_splits = new_n - n
             st.n = n = new_n
         pairs = pair_for_merge(st.x, st.v, st.mass, n, self.status, s.grid.nbr, s.grid.count,
@@ -83,17 +86,22 @@ class Adaptivity:
                                self.partner)  # fmt: skip
         self.n_merges = 0
         if pairs:
+            # the merged row's frame-start ball grows to hold its partner's
+            first = np.flatnonzero(self.partner[:n] > np.arange(n))
+            second = self.partner[first]
+            gap = np.linalg.norm(st.x_frame[first] - st.x_frame[second], axis=1)
+            st.r_frame[first] = np.maximum(st.r_frame[first], st.r_frame[second]) + gap
             k = merge_pairs(st.x, st.v, st.v_held, st.mass, st.inv_mass, st.radius, st.level, st.cooldown, st.flags,
                             n, self.partner, p.base_mass, p.adaptive_cooldown, self.removed)  # fmt: skip
-            st.n = n = compact((st.x, st.v, st.v_held), (st.mass, st.inv_mass, st.radius, st.cooldown),
-                               st.flags, st.level, n, self.removed, k)  # fmt: skip
+            st.n = n = compact((st.x, st.v, st.v_held, st.x_frame), (st.mass, st.inv_mass, st.radius, st.cooldown,
+                               st.r_frame), st.flags, st.level, n, self.removed, k)  # fmt: skip
             self.n_merges = k
         if self.n_merges or self.n_splits:
             s.invalidate_neighbors()
             before = st.x[:n].copy()
             s.project_positions()  # a grown or moved particle must not reach into a collider
-            # grains near new or moved particles must be updated (the HR update marks one more
-            # cell of reach, which covers the removed partners' old places)
+            # grains near new or moved particles must be updated (the frame-start balls cover the
+            # places of the removed partners and split parents)
             changed = (st.cooldown[:n] == p.adaptive_cooldown) | np.any(st.x[:n] != before, axis=1)
             st.flags[:n][changed] |= FLAG_MOVED
 

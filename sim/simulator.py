@@ -156,7 +156,10 @@ class Simulator:
         if self.controller is not None:
             self.controller(self)
         dt = p.dt
-        np.bitwise_and(self.state.flags[: self.state.n], ~FLAG_MOVED, out=self.state.flags[: self.state.n])
+        s = self.state
+        np.bitwise_and(s.flags[: s.n], ~FLAG_MOVED, out=s.flags[: s.n])
+        s.x_frame[: s.n] = s.x[: s.n]
+        s.r_frame[: s.n] = s.radius[: s.n]
         for _ in range(p.substeps):
             t_ns += self._substep(dt)
         self.time += p.frame_dt
@@ -235,7 +238,8 @@ class Simulator:
             self.grid.refit(self._box_lo, self._box_hi + 1e-9)
         self.grid.sort(positions, n)
         permute_particles(self.grid.order, n, s.correction, self._tmp1, s.x, s.x_prev, s.x_pred, s.v,
-                          s.v_held, s.mass, s.inv_mass, s.radius, s.flags, s.level, s.cooldown)  # fmt: skip
+                          s.v_held, s.mass, s.inv_mass, s.radius, s.flags, s.level, s.cooldown, s.x_frame,
+                          s.r_frame)  # fmt: skip
         self.grid.build(positions, s.radius, n, self.margin, sorted_=True)
         self._x_build[:n] = positions[:n]
         self._grid_dirty = False

@@ -29,6 +29,11 @@ class ParticleState:
         level: resolution level (0 base, 1 merged once, ...), shape (capacity,), int8.
         cooldown: time left before the particle may merge or split again [s], shape (capacity,),
             float64.
+        x_frame: positions at the start of the current frame [m], shape (capacity, 3), float64.
+        r_frame: radii at the start of the current frame [m], shape (capacity,), float64. Together
+            with ``x_frame``, the ball of radius k * r_frame around x_frame holds the k-radius balls
+            of every particle this row replaced during the frame (merges and splits keep it so),
+            which tells the HR update where the LR field may have changed.
         correction: scratch positions for the Jacobi double buffer [m], shape (capacity, 3), float64;
             the solver swaps it with ``x_prev`` / ``x_pred``, so hold no references to those.
     """
@@ -52,6 +57,8 @@ class ParticleState:
         self.flags = np.zeros(capacity, dtype=np.int32)
         self.level = np.zeros(capacity, dtype=np.int8)
         self.cooldown = np.zeros(capacity)
+        self.x_frame = np.zeros((capacity, 3))
+        self.r_frame = np.zeros(capacity)
         self.correction = np.zeros((capacity, 3))
 
     def add(self, x: np.ndarray, v: np.ndarray, mass: np.ndarray, radius: np.ndarray) -> None:

@@ -7,16 +7,18 @@ and never changes, also when adaptivity merges or splits LR particles.
 
 from __future__ import annotations
 
+import numba
 import numpy as np
 
+from sim.kernels.neighbors import assign_cells, counting_sort
 from sim.kernels.upsample import (
     advect,
     gather_sorted,
     heightmap,
     mark_active_cells,
+    permute_grains,
     reseed_lost,
     sample_in_spheres,
-    sort_grains,
 )
 from sim.neighbors import NeighborGrid
 from sim.state import FLAG_MOVED
@@ -50,11 +52,17 @@ class HRParticles:
         n_reseeded: grains re-seeded in the last update.
     """
 
+    #: Support radius of an LR particle's velocity kernel, in its radii (h_j = 3 r_j).
+    SUPPORT = 3.0
+    #: A grain slower than this [m/s] after its update stops: without it a grain resting on the
+    #: floor outside the LR spheres keeps a geometrically decaying creep and is never still.
+    REST_SPEED = 1e-4
     #: Dominance threshold c2 of the blend (Ihmsen et al. 2012).
     C2 = 0.6
     #: A grain without LR neighbours for this long [s] is re-seeded inside the LR volume.
     MAX_LOST = 0.5
-    #: Grains are re-sorted by grid cell (for memory locality) every this many updates.
+    #: Grains are re-sorted by grid cell in memory every this many updates (between sorts an
+    #: update where most grains move visits them through a per-update cell index instead).
     SORT_EVERY = 8
 
     def __init__(self, sim, per_lr: int, rng: np.random.Generator) -> None:
@@ -73,6 +81,7 @@ class HRParticles:
         self.v = np.repeat(lr.v, self.per_lr, axis=0)
         self.lost = np.zeros(self.n)
         self.alpha = np.zeros(self.n)
+        self._still = np.zeros(self.n, dtype=np.bool_)
         self.n_reseeded = 0
         # query grid: cells of half the largest support, a 5 x 5 x 5 stencil, fitted each update
         # to the LR bounding box (about 4x fewer candidates than one support-sized cell)
@@ -97,8 +106,12 @@ class HRParticles:
         self._tmp1 = np.zeros(self.n)
         self._active = np.zeros(self.grid.max_cells, dtype=np.uint8)
         self._keep = np.zeros(self.n, dtype=np.bool_)
+        workers = numba.config.NUMBA_NUM_THREADS
+        self._buf = np.zeros((workers, 7, cap))
+        self._buf_idx = np.zeros((workers, cap), dtype=np.int64)
         self._near = np.zeros((2, 3))
         self.updates = 0
+        self._identity = np.arange(self.n, dtype=np.int64)
         self.clip_to_colliders()
 
     def clip_to_colliders(self) -> None:
@@ -142,12 +155,21 @@ class HRParticles:
             g.refit(lo, hi)
         g.sort(st.x, st.n)
         gather_sorted(g.order, st.n, st.x, st.v, st.radius, self._lr_x, self._lr_v, self._lr_r, self._inv_r2)
-        # one cell more than the stencil: also covers places LR particles left by merging
-        mark_active_cells(g.order, st.n, g.cell, g.dims, st.v, st.flags, FLAG_MOVED, self.reach_cells + 1,
-                          force or project_only, self._active)  # fmt: skip
-        if not project_only and self.updates % self.SORT_EVERY == 0:
-            sort_grains(self.x, self.v, self.lost, self.alpha, self.n, g.origin, g.inv_h, g.dims, self._g_cell,
-                        self._g_count, self._g_order, self._tmp3, self._tmp1)  # fmt: skip
+        everything = mark_active_cells(st.x, st.x_frame, st.radius, st.r_frame, st.n, st.v, st.flags, FLAG_MOVED,
+                                       self.SUPPORT, g.origin, g.inv_h, g.dims, force or project_only,
+                                       self._active)  # fmt: skip
+        # the advection visits the grains cell by cell: keep them in cell order in memory, and
+        # when most of them need an update, visit them through a fresh cell index
+        order = self._identity
+        sort = not project_only and self.updates % self.SORT_EVERY == 0
+        if sort or everything:
+            assign_cells(self.x, self.n, g.origin, g.inv_h, g.dims, self._g_cell)
+            counting_sort(self._g_cell, self.n, g.n_cells, self._g_count, self._g_order)
+            if sort:
+                permute_grains(self._g_order, self.n, self.x, self.v, self.lost, self.alpha, self._still, self._tmp3,
+                               self._tmp1)  # fmt: skip
+            else:
+                order = self._g_order
         b = s.bucket
         has_bucket = b is not None
         rot = b.rotation if has_bucket else np.eye(3)
@@ -167,11 +189,12 @@ class HRParticles:
         gravity = np.zeros(3) if project_only else s.gravity
         lost = self.lost.copy() if project_only else self.lost
         v = np.zeros_like(self.v) if project_only else self.v
+        still = np.zeros_like(self._still) if project_only else self._still
         advect(self.x, v, lost, self.n, dt, gravity, self._lr_x, self._lr_v, self._lr_r, self._inv_r2, r_max, g.origin,
                g.inv_h, g.dims, g.start, self.reach_cells, self.C2, self.tether, s.domain_lo, s.domain_hi, self.radius,
-               s.obstacles, has_bucket,
-               s._bucket_boxes, rot, trans, bvel, omega, self._active, self._near[0], self._near[1],
-               self.alpha)  # fmt: skip
+               s.obstacles, has_bucket, s._bucket_boxes, rot, trans, bvel, omega, self._active, self._near[0],
+               self._near[1], self.alpha, still, self.REST_SPEED, order, numba.get_num_threads(), self._buf,
+               self._buf_idx)  # fmt: skip
 
     def heightmap(self, bounds, shape) -> np.ndarray:
         """Surface heights [m] over ``bounds`` = (x_min, y_min, x_max, y_max), (nx, ny) float32.

@@ -13,6 +13,12 @@ from sim._jit import njit, pnjit
 from sim.kernels.geometry import boxes_sdf, rigid_sdf
 from sim.kernels.neighbors import cell_coords
 
+#: Sorted grains per work block of :func:`advect`.
+GRAIN_BLOCK = 512
+
+#: :func:`mark_active_cells` flags every cell once more than 1 / MARK_ALL_SHARE of the LR move.
+MARK_ALL_SHARE = 4
+
 #: Blend threshold c1 = w(r_j) for support h_j = 3 r_j: (1 - 1/9)^3.
 C1 = 512.0 / 729.0
 
@@ -74,10 +80,45 @@ def _inside_interval(p, v, lo, hi):
     return p, v
 
 
+@njit()
+def _gather_candidates(ci, cj, ck, origin, h, dims, reach, start, lx, ly, lz, lvx, lvy, lvz, lr_inv_r2, buf, idx):
+    """Copy the LR particles whose support reaches grid cell (ci, cj, ck) into ``buf``; returns the count.
+
+    A particle j is kept when the cell's box (unbounded on the grid's border sides, where points
+    are clamped in) lies within its support h_j = 3 r_j. ``buf`` (7, >= n) receives x, y, z,
+    vx, vy, vz and 1 / r^2 in grid order; ``idx`` (>= n,) the sorted index.
+    """
+    box_lo0 = -math.inf if ci == 0 else origin[0] + ci * h
+    box_hi0 = math.inf if ci == dims[0] - 1 else origin[0] + (ci + 1) * h
+    box_lo1 = -math.inf if cj == 0 else origin[1] + cj * h
+    box_hi1 = math.inf if cj == dims[1] - 1 else origin[1] + (cj + 1) * h
+    box_lo2 = -math.inf if ck == 0 else origin[2] + ck * h
+    box_hi2 = math.inf if ck == dims[2] - 1 else origin[2] + (ck + 1) * h
+    nc = 0
+    for a in range(max(ci - reach, 0), min(ci + reach + 1, dims[0])):
+        for b in range(max(cj - reach, 0), min(cj + reach + 1, dims[1])):
+            base = (a * dims[1] + b) * dims[2]
+            for j in range(start[base + max(ck - reach, 0)], start[base + min(ck + reach + 1, dims[2])]):
+                dx = max(box_lo0 - lx[j], 0.0, lx[j] - box_hi0)
+                dy = max(box_lo1 - ly[j], 0.0, ly[j] - box_hi1)
+                dz = max(box_lo2 - lz[j], 0.0, lz[j] - box_hi2)
+                if (dx * dx + dy * dy + dz * dz) * lr_inv_r2[j] < 9.0:
+                    buf[0, nc] = lx[j]
+                    buf[1, nc] = ly[j]
+                    buf[2, nc] = lz[j]
+                    buf[3, nc] = lvx[j]
+                    buf[4, nc] = lvy[j]
+                    buf[5, nc] = lvz[j]
+                    buf[6, nc] = lr_inv_r2[j]
+                    idx[nc] = j
+                    nc += 1
+    return nc
+
+
 @pnjit(fastmath={"reassoc", "contract", "nsz"})
 def advect(xh, vh, lost, m, dt, gravity, lr_p, lr_v, lr_r, lr_inv_r2, r_max, origin, inv_h, dims, start, reach,
            c2, tether, lo, hi, r_hr, obstacles, has_bucket, bucket_boxes, b_rot, b_trans, b_vel, b_omega,
-           active, near_lo, near_hi, alpha_out):  # fmt: skip
+           active, near_lo, near_hi, alpha_out, still, rest_speed, order, n_workers, buf, buf_idx):  # fmt: skip
     """Move every HR particle by the LR velocity field for one step ``dt`` [s].
 
     For HR particle i and LR neighbour j (support h_j = 3 r_j):
@@ -91,8 +132,13 @@ def advect(xh, vh, lost, m, dt, gravity, lr_p, lr_v, lr_r, lr_inv_r2, r_max, ori
     relative to the bucket's motion). An HR particle with no LR neighbour accumulates ``lost``
     time [s]; others reset it.
 
-    The inner loop is branch-free over structure-of-arrays LR data in grid order, so it
-    vectorizes (``fastmath`` reassociation; the result per grain does not depend on threads).
+    Grains are visited in the given ``order`` (grid-cell order, or the storage order, which
+    :func:`permute_grains` keeps close to it): whenever the cell changes, the LR particles whose
+    support reaches the new cell are copied into a contiguous per-worker buffer, and every
+    grain of the cell runs a branch-free, vectorized loop over that buffer. Worker t takes the
+    blocks t, t + n_workers, ... of ``GRAIN_BLOCK`` grains (interleaved, so resting regions do
+    not unbalance the threads); a cell's buffer does not depend on the worker or on the order,
+    so neither does the result.
 
     Args:
         xh, vh: HR positions [m] and velocities [m/s], (m, 3), updated in place.
@@ -107,12 +153,18 @@ def advect(xh, vh, lost, m, dt, gravity, lr_p, lr_v, lr_r, lr_inv_r2, r_max, ori
         lo, hi: container corners [m]. r_hr: HR radius [m].
         obstacles: static boxes (B, 6). has_bucket, bucket_boxes, b_rot, b_trans: the bucket pose.
         b_vel: bucket origin velocity (3,) [m/s]. b_omega: bucket pitch rate [rad/s].
-        active: per grid cell, 0 if no LR particle within ``reach`` cells moved since the last
-            update (see :func:`mark_active_cells`). A grain at rest (v = 0), carried by the field
-            (alpha = 0), in an inactive cell and outside the box [near_lo, near_hi] around the
-            bucket would get exactly the same result again, so it is skipped.
+        active: per grid cell, 0 where the LR field has not changed since the last update (see
+            :func:`mark_active_cells`). A grain whose last update was a fixed point (``still``),
+            in an inactive cell and outside the box [near_lo, near_hi] around the bucket would
+            get exactly the same result again, so it is skipped.
         near_lo, near_hi: (3,) box around the bucket [m].
         alpha_out: output blend factor per HR, (m,).
+        still: per grain, whether its last update changed nothing (position kept, v = 0, some LR
+            neighbour, so ``lost`` stays 0), (m,) bool, updated.
+        rest_speed: a grain left slower than this [m/s] after its update stops (v = 0).
+        order: visiting order of the grains, (>= m,) int64.
+        n_workers: parallel workers (at most ``buf.shape[0]``).
+        buf: candidate buffers, (>= n_workers, 7, >= n) float64. buf_idx: (>= n_workers, >= n) int64.
     """
     lx = lr_p[0]
     ly = lr_p[1]
@@ -120,127 +172,149 @@ def advect(xh, vh, lost, m, dt, gravity, lr_p, lr_v, lr_r, lr_inv_r2, r_max, ori
     lvx = lr_v[0]
     lvy = lr_v[1]
     lvz = lr_v[2]
-    for i in prange(m):
-        px = xh[i, 0]
-        py = xh[i, 1]
-        pz = xh[i, 2]
-        ci, cj, ck = cell_coords(px, py, pz, origin, inv_h, dims)
-        if (
-            active[(ci * dims[1] + cj) * dims[2] + ck] == 0
-            and alpha_out[i] == 0.0 and vh[i, 0] == 0.0 and vh[i, 1] == 0.0 and vh[i, 2] == 0.0
-            and not (near_lo[0] <= px <= near_hi[0] and near_lo[1] <= py <= near_hi[1]
-                     and near_lo[2] <= pz <= near_hi[2])
-        ):  # fmt: skip
-            continue
-        wsum = 0.0
-        wmax = 0.0
-        sx = 0.0
-        sy = 0.0
-        sz = 0.0
-        best_u = 1e30
-        for a in range(max(ci - reach, 0), min(ci + reach + 1, dims[0])):
-            for b in range(max(cj - reach, 0), min(cj + reach + 1, dims[1])):
-                base = (a * dims[1] + b) * dims[2]
-                for j in range(start[base + max(ck - reach, 0)], start[base + min(ck + reach + 1, dims[2])]):
-                    dx = px - lx[j]
-                    dy = py - ly[j]
-                    dz = pz - lz[j]
+    h = 1.0 / inv_h
+    n_blocks = (m + GRAIN_BLOCK - 1) // GRAIN_BLOCK
+    for worker in prange(n_workers):
+        cb = buf[worker]
+        cx = cb[0]
+        cy = cb[1]
+        cz = cb[2]
+        cvx = cb[3]
+        cvy = cb[4]
+        cvz = cb[5]
+        cinv = cb[6]
+        cidx = buf_idx[worker]
+        nc = 0
+        cur = -1
+        for blk in range(worker, n_blocks, n_workers):
+            for p in range(blk * GRAIN_BLOCK, min((blk + 1) * GRAIN_BLOCK, m)):
+                i = order[p]
+                px = xh[i, 0]
+                py = xh[i, 1]
+                pz = xh[i, 2]
+                ci, cj, ck = cell_coords(px, py, pz, origin, inv_h, dims)
+                c = (ci * dims[1] + cj) * dims[2] + ck
+                if (
+                    active[c] == 0
+                    and still[i]
+                    and not (near_lo[0] <= px <= near_hi[0] and near_lo[1] <= py <= near_hi[1]
+                             and near_lo[2] <= pz <= near_hi[2])
+                ):  # fmt: skip
+                    continue
+                if c != cur:
+                    nc = _gather_candidates(ci, cj, ck, origin, h, dims, reach, start, lx, ly, lz, lvx, lvy, lvz,
+                                            lr_inv_r2, cb, cidx)  # fmt: skip
+                    cur = c
+                wsum = 0.0
+                wmax = 0.0
+                sx = 0.0
+                sy = 0.0
+                sz = 0.0
+                best_u = 1e30
+                for q in range(nc):
+                    dx = px - cx[q]
+                    dy = py - cy[q]
+                    dz = pz - cz[q]
                     # u = d^2 / r_j^2; the support h_j = 3 r_j is u < 9
-                    u = (dx * dx + dy * dy + dz * dz) * lr_inv_r2[j]
-                    q = max(1.0 - u * (1.0 / 9.0), 0.0)
-                    w = q * q * q
+                    u = (dx * dx + dy * dy + dz * dz) * cinv[q]
+                    t = max(1.0 - u * (1.0 / 9.0), 0.0)
+                    w = t * t * t
                     wsum += w
                     wmax = max(wmax, w)
-                    sx += w * lvx[j]
-                    sy += w * lvy[j]
-                    sz += w * lvz[j]
+                    sx += w * cvx[q]
+                    sy += w * cvy[q]
+                    sz += w * cvz[q]
                     best_u = min(best_u, u)
-        best_j = -1
-        best_gap = -1.0 if best_u < 1.0 else 1e30
-        if 1.0 <= best_u < 9.0 and (math.sqrt(best_u) - 1.0) * r_max > tether:
-            # nearest sphere (in units of its radius): a second, rarely needed pass
-            for a in range(max(ci - reach, 0), min(ci + reach + 1, dims[0])):
-                for b in range(max(cj - reach, 0), min(cj + reach + 1, dims[1])):
-                    base = (a * dims[1] + b) * dims[2]
-                    for j in range(start[base + max(ck - reach, 0)], start[base + min(ck + reach + 1, dims[2])]):
-                        dx = px - lx[j]
-                        dy = py - ly[j]
-                        dz = pz - lz[j]
-                        if (dx * dx + dy * dy + dz * dz) * lr_inv_r2[j] == best_u:
-                            best_j = j
-            if best_j >= 0:
-                best_gap = (math.sqrt(best_u) - 1.0) * lr_r[best_j]
-        if wsum > 0.0:
-            # inside an LR sphere the grain is carried by the field; outside all of them it
-            # blends in ballistic motion when far (w_max <= c1) or when one LR particle dominates
-            if best_gap < 0.0:
-                alpha = 0.0
-            else:
-                alpha = 1.0 - wmax if (wmax <= C1 or wmax / wsum >= c2) else 0.0
-            inv = 1.0 / wsum
-            vx = (1.0 - alpha) * sx * inv + alpha * (vh[i, 0] + dt * gravity[0])
-            vy = (1.0 - alpha) * sy * inv + alpha * (vh[i, 1] + dt * gravity[1])
-            vz = (1.0 - alpha) * sz * inv + alpha * (vh[i, 2] + dt * gravity[2])
-            lost[i] = 0.0
-        else:
-            alpha = 1.0
-            vx = vh[i, 0] + dt * gravity[0]
-            vy = vh[i, 1] + dt * gravity[1]
-            vz = vh[i, 2] + dt * gravity[2]
-            lost[i] += dt
-        px += dt * vx
-        py += dt * vy
-        pz += dt * vz
-        if best_j >= 0 and best_gap > tether:  # best_j is only looked up when this may hold
-            # tether: pull back to ``tether`` outside the nearest LR sphere (no velocity change)
-            dx = px - lx[best_j]
-            dy = py - ly[best_j]
-            dz = pz - lz[best_j]
-            d = math.sqrt(dx * dx + dy * dy + dz * dz)
-            if d > 0.0:
-                s = (lr_r[best_j] + tether) / d
-                px = lx[best_j] + dx * s
-                py = ly[best_j] + dy * s
-                pz = lz[best_j] + dz * s
-        # colliders: bucket, obstacles, then the container (which wins)
-        for _ in range(3 if has_bucket else 0):  # repeated: a grain in a corner touches two plates
-            phi, nx, ny, nz = rigid_sdf(px, py, pz, bucket_boxes, b_rot, b_trans)
-            if phi < r_hr:
-                px += (r_hr - phi) * nx
-                py += (r_hr - phi) * ny
-                pz += (r_hr - phi) * nz
-                # bucket point velocity: v_b + omega_y x (p - origin), pitch turns about +y by -omega
-                rx = px - b_trans[0]
-                rz = pz - b_trans[2]
-                bvx = b_vel[0] - b_omega * rz
-                bvy = b_vel[1]
-                bvz = b_vel[2] + b_omega * rx
-                rn = (vx - bvx) * nx + (vy - bvy) * ny + (vz - bvz) * nz
-                if rn < 0.0:
-                    vx -= rn * nx
-                    vy -= rn * ny
-                    vz -= rn * nz
-        if obstacles.shape[0] > 0:
-            phi, nx, ny, nz = boxes_sdf(px, py, pz, obstacles)
-            if phi < r_hr:
-                px += (r_hr - phi) * nx
-                py += (r_hr - phi) * ny
-                pz += (r_hr - phi) * nz
-                rn = vx * nx + vy * ny + vz * nz
-                if rn < 0.0:
-                    vx -= rn * nx
-                    vy -= rn * ny
-                    vz -= rn * nz
-        px, vx = _inside_interval(px, vx, lo[0] + r_hr, hi[0] - r_hr)
-        py, vy = _inside_interval(py, vy, lo[1] + r_hr, hi[1] - r_hr)
-        pz, vz = _inside_interval(pz, vz, lo[2] + r_hr, math.inf)  # no ceiling
-        xh[i, 0] = px
-        xh[i, 1] = py
-        xh[i, 2] = pz
-        vh[i, 0] = vx
-        vh[i, 1] = vy
-        vh[i, 2] = vz
-        alpha_out[i] = alpha
+                best_j = -1
+                best_gap = -1.0 if best_u < 1.0 else 1e30
+                if 1.0 <= best_u < 9.0 and (math.sqrt(best_u) - 1.0) * r_max > tether:
+                    # nearest sphere (in units of its radius): a second, rarely needed pass
+                    for q in range(nc):
+                        dx = px - cx[q]
+                        dy = py - cy[q]
+                        dz = pz - cz[q]
+                        if (dx * dx + dy * dy + dz * dz) * cinv[q] == best_u:
+                            best_j = cidx[q]
+                    if best_j >= 0:
+                        best_gap = (math.sqrt(best_u) - 1.0) * lr_r[best_j]
+                if wsum > 0.0:
+                    # inside an LR sphere the grain is carried by the field; outside all of them it
+                    # blends in ballistic motion when far (w_max <= c1) or when one LR particle dominates
+                    if best_gap < 0.0:
+                        alpha = 0.0
+                    else:
+                        alpha = 1.0 - wmax if (wmax <= C1 or wmax / wsum >= c2) else 0.0
+                    inv = 1.0 / wsum
+                    vx = (1.0 - alpha) * sx * inv + alpha * (vh[i, 0] + dt * gravity[0])
+                    vy = (1.0 - alpha) * sy * inv + alpha * (vh[i, 1] + dt * gravity[1])
+                    vz = (1.0 - alpha) * sz * inv + alpha * (vh[i, 2] + dt * gravity[2])
+                    lost[i] = 0.0
+                else:
+                    alpha = 1.0
+                    vx = vh[i, 0] + dt * gravity[0]
+                    vy = vh[i, 1] + dt * gravity[1]
+                    vz = vh[i, 2] + dt * gravity[2]
+                    lost[i] += dt
+                px += dt * vx
+                py += dt * vy
+                pz += dt * vz
+                if best_j >= 0 and best_gap > tether:  # best_j is only looked up when this may hold
+                    # tether: pull back to ``tether`` outside the nearest LR sphere (no velocity change)
+                    dx = px - lx[best_j]
+                    dy = py - ly[best_j]
+                    dz = pz - lz[best_j]
+                    d = math.sqrt(dx * dx + dy * dy + dz * dz)
+                    if d > 0.0:
+                        s = (lr_r[best_j] + tether) / d
+                        px = lx[best_j] + dx * s
+                        py = ly[best_j] + dy * s
+                        pz = lz[best_j] + dz * s
+                # colliders: bucket, obstacles, then the container (which wins)
+                for _ in range(3 if has_bucket else 0):  # repeated: a grain in a corner touches two plates
+                    phi, nx, ny, nz = rigid_sdf(px, py, pz, bucket_boxes, b_rot, b_trans)
+                    if phi < r_hr:
+                        px += (r_hr - phi) * nx
+                        py += (r_hr - phi) * ny
+                        pz += (r_hr - phi) * nz
+                        # bucket point velocity: v_b + omega_y x (p - origin), pitch turns about +y by -omega
+                        rx = px - b_trans[0]
+                        rz = pz - b_trans[2]
+                        bvx = b_vel[0] - b_omega * rz
+                        bvy = b_vel[1]
+                        bvz = b_vel[2] + b_omega * rx
+                        rn = (vx - bvx) * nx + (vy - bvy) * ny + (vz - bvz) * nz
+                        if rn < 0.0:
+                            vx -= rn * nx
+                            vy -= rn * ny
+                            vz -= rn * nz
+                if obstacles.shape[0] > 0:
+                    phi, nx, ny, nz = boxes_sdf(px, py, pz, obstacles)
+                    if phi < r_hr:
+                        px += (r_hr - phi) * nx
+                        py += (r_hr - phi) * ny
+                        pz += (r_hr - phi) * nz
+                        rn = vx * nx + vy * ny + vz * nz
+                        if rn < 0.0:
+                            vx -= rn * nx
+                            vy -= rn * ny
+                            vz -= rn * nz
+                px, vx = _inside_interval(px, vx, lo[0] + r_hr, hi[0] - r_hr)
+                py, vy = _inside_interval(py, vy, lo[1] + r_hr, hi[1] - r_hr)
+                pz, vz = _inside_interval(pz, vz, lo[2] + r_hr, math.inf)  # no ceiling
+                if vx * vx + vy * vy + vz * vz < rest_speed * rest_speed:
+                    vx = 0.0  # a residual creep (e.g. a grain on the floor) comes to rest
+                    vy = 0.0
+                    vz = 0.0
+                # a fixed point: the same inputs would give this result again
+                still[i] = (alpha < 1.0 and vx == 0.0 and vy == 0.0 and vz == 0.0
+                            and px == xh[i, 0] and py == xh[i, 1] and pz == xh[i, 2])  # fmt: skip
+                xh[i, 0] = px
+                xh[i, 1] = py
+                xh[i, 2] = pz
+                vh[i, 0] = vx
+                vh[i, 1] = vy
+                vh[i, 2] = vz
+                alpha_out[i] = alpha
 
 
 @pnjit()
@@ -256,62 +330,103 @@ def gather_sorted(order, n, x, v, r, xs, vs, rs, inv_r2s):
 
 
 @njit()
-def mark_active_cells(order, n, cell, dims, v, flags, moved, reach, force, active):
-    """Flag every grid cell within ``reach`` cells of an LR particle that moved or moves.
+def mark_active_cells(x, x_frame, radius, r_frame, n, v, flags, moved, support, origin, inv_h, dims, force, active):
+    """Flag every grid cell where the LR velocity field may have changed since the last update.
 
-    ``active`` (>= n_cells,) uint8 is rewritten: 1 where some grain's LR neighbourhood may have
-    changed since the last update (everywhere if ``force``), else 0. Serial and ordered.
+    The field near LR particle j changed only if j moved (``flags & moved``) or moves (v != 0).
+    Its support this frame is the ball of radius ``support`` * r_j around x_j, and at the last
+    update it was the ball of radius ``support`` * r_frame_j around x_frame_j (which also holds
+    the balls of particles merged into j or split from it; see ``ParticleState.r_frame``).
+    Both lie in the ball of radius R = max(support r_j, support r_frame_j + |x_j - x_frame_j|)
+    around x_j; every cell whose box (unbounded on the grid's border sides, where points are
+    clamped in) meets that ball is flagged. When more than 1 / ``MARK_ALL_SHARE`` of the LR
+    particles move, every cell is flagged (cheaper). Serial and ordered. Returns True if every
+    cell was flagged.
+
+    Args:
+        x, x_frame: LR positions now and at the start of the frame [m], (>= n, 3).
+        radius, r_frame: LR radii now and at the start of the frame [m], (>= n,).
+        n: LR count. v: LR velocities [m/s], (>= n, 3). flags, moved: LR flags and the moved bit.
+        support: support radius in LR radii (3). origin, inv_h, dims: the grid.
+        force: flag every cell. active: output (>= n_cells,) uint8, 1 where grains need an update.
     """
     n_cells = dims[0] * dims[1] * dims[2]
     fill = np.uint8(1) if force else np.uint8(0)
     for c in range(n_cells):
         active[c] = fill
     if force:
-        return
-    for p in range(n):
-        q = order[p]
+        return True
+    n_moving = 0
+    for q in range(n):
+        if flags[q] & moved or v[q, 0] != 0.0 or v[q, 1] != 0.0 or v[q, 2] != 0.0:
+            n_moving += 1
+    if n_moving * MARK_ALL_SHARE > n:  # cheaper to update everything than to mark ball by ball
+        for c in range(n_cells):
+            active[c] = 1
+        return True
+    h = 1.0 / inv_h
+    for q in range(n):
         if not (flags[q] & moved or v[q, 0] != 0.0 or v[q, 1] != 0.0 or v[q, 2] != 0.0):
             continue
-        c = cell[q]
-        k = c % dims[2]
-        j = (c // dims[2]) % dims[1]
-        i = c // (dims[1] * dims[2])
-        for a in range(max(i - reach, 0), min(i + reach + 1, dims[0])):
-            for b in range(max(j - reach, 0), min(j + reach + 1, dims[1])):
+        dx = x[q, 0] - x_frame[q, 0]
+        dy = x[q, 1] - x_frame[q, 1]
+        dz = x[q, 2] - x_frame[q, 2]
+        reach = max(support * radius[q], support * r_frame[q] + math.sqrt(dx * dx + dy * dy + dz * dz))
+        reach = reach * (1.0 + 1e-9) + 1e-12  # never cut a cell the ball touches by rounding
+        a0, a1 = _cell_span(x[q, 0], reach, origin[0], inv_h, dims[0])
+        b0, b1 = _cell_span(x[q, 1], reach, origin[1], inv_h, dims[1])
+        k0, k1 = _cell_span(x[q, 2], reach, origin[2], inv_h, dims[2])
+        r2 = reach * reach
+        for a in range(a0, a1 + 1):
+            ex = _gap_to_cell(x[q, 0], origin[0], h, a, dims[0])
+            for b in range(b0, b1 + 1):
+                ey = _gap_to_cell(x[q, 1], origin[1], h, b, dims[1])
                 base = (a * dims[1] + b) * dims[2]
-                for kk in range(max(k - reach, 0), min(k + reach + 1, dims[2])):
-                    active[base + kk] = 1
+                for k in range(k0, k1 + 1):
+                    ez = _gap_to_cell(x[q, 2], origin[2], h, k, dims[2])
+                    if ex * ex + ey * ey + ez * ez <= r2:
+                        active[base + k] = 1
+    return False
 
 
-@njit()
-def sort_grains(xh, vh, lost, alpha, m, origin, inv_h, dims, cell, count, order, tmp3, tmp1):
-    """Reorder the grains by grid cell so that neighbouring grains sit together in memory.
+@njit(inline="always")
+def _cell_span(p, reach, origin, inv_h, dim):
+    """First and last grid slab (clamped) that the interval [p - reach, p + reach] meets."""
+    lo = min(max(int(math.floor((p - reach - origin) * inv_h)), 0), dim - 1)
+    hi = min(max(int(math.floor((p + reach - origin) * inv_h)), 0), dim - 1)
+    return lo, hi
 
-    ``cell``, ``order`` (>= m,) int64, ``count`` (n_cells + 1,) int64, ``tmp3`` (>= m, 3) and
-    ``tmp1`` (>= m,) float64 are scratch.
+
+@njit(inline="always")
+def _gap_to_cell(p, origin, h, c, dim):
+    """Distance [m] from coordinate ``p`` to grid slab ``c`` of ``dim`` (border slabs are unbounded)."""
+    lo = -math.inf if c == 0 else origin + c * h
+    hi = math.inf if c == dim - 1 else origin + (c + 1) * h
+    return max(lo - p, 0.0, p - hi)
+
+
+@pnjit()
+def permute_grains(order, m, xh, vh, lost, alpha, still, tmp3, tmp1):
+    """Reorder the first ``m`` grains so that row p takes row ``order[p]`` (all five grain arrays).
+
+    ``tmp3`` (>= m, 3) and ``tmp1`` (>= m,) float64 are scratch.
     """
-    n_cells = dims[0] * dims[1] * dims[2]
-    for i in range(m):
-        a, b, c = cell_coords(xh[i, 0], xh[i, 1], xh[i, 2], origin, inv_h, dims)
-        cell[i] = (a * dims[1] + b) * dims[2] + c
-    count[: n_cells + 1] = 0
-    for i in range(m):
-        count[cell[i] + 1] += 1
-    for c in range(n_cells):
-        count[c + 1] += count[c]
-    for i in range(m):
-        c = cell[i]
-        order[count[c]] = i
-        count[c] += 1
     for arr in (xh, vh):
-        for p in range(m):
+        for p in prange(m):
             for a in range(3):
                 tmp3[p, a] = arr[order[p], a]
-        arr[:m] = tmp3[:m]
+        for p in prange(m):
+            for a in range(3):
+                arr[p, a] = tmp3[p, a]
     for arr1 in (lost, alpha):
-        for p in range(m):
+        for p in prange(m):
             tmp1[p] = arr1[order[p]]
-        arr1[:m] = tmp1[:m]
+        for p in prange(m):
+            arr1[p] = tmp1[p]
+    for p in prange(m):
+        tmp1[p] = still[order[p]]
+    for p in prange(m):
+        still[p] = tmp1[p] != 0.0
 
 
 @njit()
