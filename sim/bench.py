@@ -17,6 +17,7 @@ import json
 import platform
 import statistics
 import sys
+import time
 
 import numba
 
@@ -39,7 +40,9 @@ def run(scene: str, frames: int, *, scale: float = 1.0, seed: int = 0, modes=("f
 
     Returns:
         dict with ``scene``, ``frames`` and, per mode, ``n_lr_mean``, ``mean_ms`` and
-        ``median_ms`` per phase (``lr_update``, ``hr_update``, ``neighbor_search``, ``total``).
+        ``median_ms`` per phase (``lr_update``, ``hr_update``, ``neighbor_search``, ``total``),
+        and ``heightmap_ms``: the median of 20 ``Simulator.heightmap`` calls of
+        ``HEIGHTMAP_SHAPE`` cells over the container floor at the end of the run.
     """
     sims = {m: scenes.build(scene, seed=seed, scale=scale, adaptive=(m == "adaptive"), **overrides) for m in modes}
     for sim in sims.values():
@@ -58,7 +61,27 @@ def run(scene: str, frames: int, *, scale: float = 1.0, seed: int = 0, modes=("f
            "cpu": platform.processor() or platform.machine()}  # fmt: skip
     for m in modes:
         out[m] = _stats(samples[m], counts[m], hr[m])
+        out[m]["heightmap_ms"] = _heightmap_ms(sims[m])
+    out["heightmap_shape"] = list(HEIGHTMAP_SHAPE)
     return out
+
+
+#: Cells of the heightmap the benchmark times.
+HEIGHTMAP_SHAPE = (128, 128)
+
+
+def _heightmap_ms(sim, repeats: int = 20) -> float:
+    """Median wall time [ms] of a ``HEIGHTMAP_SHAPE`` heightmap over the container floor."""
+    if sim.hr is None:
+        return 0.0
+    bounds = (sim.domain_lo[0], sim.domain_lo[1], sim.domain_hi[0], sim.domain_hi[1])
+    sim.heightmap(bounds, HEIGHTMAP_SHAPE)  # compile or load from the cache
+    times = []
+    for _ in range(repeats):
+        t = time.perf_counter()
+        sim.heightmap(bounds, HEIGHTMAP_SHAPE)
+        times.append((time.perf_counter() - t) * 1e3)
+    return statistics.median(times)
 
 
 #: The paper's Table 1 (Ryzen 5900X, 12 cores): LR count and LR / HR / neighbour / total ms.

@@ -110,8 +110,11 @@ class HRParticles:
         self._buf = np.zeros((workers, 7, cap))
         self._buf_idx = np.zeros((workers, cap), dtype=np.int64)
         self._near = np.zeros((2, 3))
+        self._load_world = np.zeros((2, 3))
         self.updates = 0
         self._identity = np.arange(self.n, dtype=np.int64)
+        self._maps: np.ndarray | None = None  # per-chunk heightmaps, allocated for the last shape
+        self._map_scratch = np.empty((1, 1), dtype=np.float32)
         self.clip_to_colliders()
 
     def clip_to_colliders(self) -> None:
@@ -208,11 +211,19 @@ class HRParticles:
         s = self._sim
         b = s.bucket
         has_bucket = b is not None
+        rot = b.rotation if has_bucket else np.eye(3)
+        trans = b.position if has_bucket else np.zeros(3)
+        if has_bucket:  # world box around the load volume: only grains inside are tested
+            corners = (self._load_box[0, :3] + self._load_box[0, 3:] * _SIGNS) @ rot.T + trans
+            self._load_world[0] = corners.min(axis=0)
+            self._load_world[1] = corners.max(axis=0)
+        if self._maps is None or self._maps.shape[1:] != (nx, ny):
+            self._maps = np.empty((numba.config.NUMBA_NUM_THREADS, nx, ny), dtype=np.float32)
+            self._map_scratch = np.empty((nx, ny), dtype=np.float32)
         out = np.empty((nx, ny), dtype=np.float32)
         heightmap(self.x, self.n, self.radius, self.alpha, x0, y0, x1, y1, nx, ny, s.domain_lo[2], has_bucket,
-                  s._bucket_boxes, b.rotation if has_bucket else np.eye(3),
-                  b.position if has_bucket else np.zeros(3), self._load_box, self._keep, np.empty_like(out),
-                  out)  # fmt: skip
+                  s._bucket_boxes, rot, trans, self._load_box, self._load_world[0], self._load_world[1], self._keep,
+                  self._maps[: numba.get_num_threads()], self._map_scratch, out)  # fmt: skip
         return out
 
     def snapshot(self) -> dict[str, np.ndarray]:

@@ -451,9 +451,9 @@ def reseed_lost(xh, vh, lost, m, max_lost, lr_x, lr_v, lr_r, n_lr, picks, offset
     return moved
 
 
-@njit()
+@pnjit()
 def heightmap(xh, m, r_hr, alpha, x0, y0, x1, y1, nx, ny, floor, has_bucket, bucket_boxes, b_rot, b_trans,
-              load_box, keep, scratch, out):  # fmt: skip
+              load_box, load_lo, load_hi, keep, partial, scratch, out):  # fmt: skip
     """Surface height field [m] from HR grains: a sphere-cap splat of every grain.
 
     Each grain raises the cells it reaches to the top of its sphere (radius ``r_hr``), so the
@@ -465,7 +465,10 @@ def heightmap(xh, m, r_hr, alpha, x0, y0, x1, y1, nx, ny, floor, has_bucket, buc
 
     Two passes, exact: the first raises each grain's own cell to its top (z + r, no square
     root); the second splats only grains that could still raise one of the cells they reach
-    (most grains lie below the surface and are skipped).
+    (most grains lie below the surface and are skipped, most of them after one look at a
+    precomputed neighbourhood minimum). Each pass runs over ``partial.shape[0]`` contiguous
+    chunks of grains in parallel (one per thread), each into its own map, combined by a
+    maximum, which does not depend on the order: the result is the same for any chunk count.
 
     Args:
         xh: HR positions [m], (>= m, 3). m: count. r_hr: HR radius [m]. alpha: (>= m,).
@@ -473,32 +476,66 @@ def heightmap(xh, m, r_hr, alpha, x0, y0, x1, y1, nx, ny, floor, has_bucket, buc
         floor: height of empty cells [m].
         has_bucket, bucket_boxes, b_rot, b_trans: the bucket pose (for the in-bucket test).
         load_box: (1, 6) body-frame box of the bucket's inner volume.
-        keep: scratch (>= m,) bool. scratch: (nx, ny) float32 work array.
-        out: output (nx, ny) float32.
+        load_lo, load_hi: (3,) world box around it [m]; only grains inside are tested.
+        keep: scratch (>= m,) bool. partial: scratch (chunks, nx, ny) float32, chunks >= 1.
+        scratch: (nx, ny) float32 work array. out: output (nx, ny) float32.
     """
-    for a in range(nx):
-        for b in range(ny):
-            out[a, b] = floor
+    chunks = partial.shape[0]
+    for t in prange(chunks):
+        _own_cell_tops(xh, t * m // chunks, (t + 1) * m // chunks, r_hr, alpha, x0, y0, x1, y1, floor, has_bucket,
+                       bucket_boxes, b_rot, b_trans, load_box, load_lo, load_hi, keep, partial[t])  # fmt: skip
+    _max_of_maps(partial, out)
+    reach = int(r_hr * nx / (x1 - x0)) + 1, int(r_hr * ny / (y1 - y0)) + 1
+    _window_min(out, reach[0], reach[1], scratch)
+    for t in prange(chunks):
+        partial[t, :, :] = out
+        _splat_higher(xh, t * m // chunks, (t + 1) * m // chunks, r_hr, x0, y0, x1, y1, keep, scratch, partial[t])
+    _max_of_maps(partial, out)
+    fill_holes(out, floor, scratch)
+
+
+@njit()
+def _own_cell_tops(xh, i0, i1, r_hr, alpha, x0, y0, x1, y1, floor, has_bucket, bucket_boxes, b_rot, b_trans,
+                   load_box, load_lo, load_hi, keep, part):  # fmt: skip
+    """First pass of :func:`heightmap` over grains i0:i1: which to keep, and their own cells' tops."""
+    nx, ny = part.shape
+    ix = nx / (x1 - x0)
+    iy = ny / (y1 - y0)
+    part[:, :] = floor
+    for i in range(i0, i1):
+        px = xh[i, 0]
+        py = xh[i, 1]
+        pz = xh[i, 2]
+        ok = alpha[i] < 1.0
+        if (ok and has_bucket and load_lo[0] <= px <= load_hi[0] and load_lo[1] <= py <= load_hi[1]
+                and load_lo[2] <= pz <= load_hi[2]):  # fmt: skip
+            phi, _, _, _ = rigid_sdf(px, py, pz, load_box, b_rot, b_trans)
+            ok = phi > 0.0
+        keep[i] = ok
+        if ok:
+            fa = (px - x0) * ix
+            fb = (py - y0) * iy
+            if 0.0 <= fa < nx and 0.0 <= fb < ny:  # truncation is the floor here
+                a = int(fa)
+                b = int(fb)
+                part[a, b] = max(part[a, b], pz + r_hr)
+
+
+@njit()
+def _splat_higher(xh, i0, i1, r_hr, x0, y0, x1, y1, keep, low, part):
+    """Second pass of :func:`heightmap` over grains i0:i1: splat those that can raise a cell of ``part``.
+
+    ``low`` (nx, ny) is a lower bound of ``part`` over every cell a grain centred in that cell
+    can reach: a grain whose top is not above it is skipped without looking further.
+    """
+    nx, ny = part.shape
     hx = (x1 - x0) / nx
     hy = (y1 - y0) / ny
     ix = 1.0 / hx
     iy = 1.0 / hy
-    for i in range(m):
-        ok = alpha[i] < 1.0
-        if ok and has_bucket:
-            phi, _, _, _ = rigid_sdf(xh[i, 0], xh[i, 1], xh[i, 2], load_box, b_rot, b_trans)
-            ok = phi > 0.0
-        keep[i] = ok
-        if ok:
-            fa = (xh[i, 0] - x0) * ix
-            fb = (xh[i, 1] - y0) * iy
-            if 0.0 <= fa < nx and 0.0 <= fb < ny:  # truncation is the floor here
-                a = int(fa)
-                b = int(fb)
-                out[a, b] = max(out[a, b], xh[i, 2] + r_hr)
     ra = r_hr * ix
     rb = r_hr * iy
-    for i in range(m):
+    for i in range(i0, i1):
         if not keep[i]:
             continue
         fa = (xh[i, 0] - x0) * ix
@@ -506,14 +543,38 @@ def heightmap(xh, m, r_hr, alpha, x0, y0, x1, y1, nx, ny, floor, has_bucket, buc
         if fa + ra < 0.0 or fb + rb < 0.0 or fa - ra >= nx or fb - rb >= ny:
             continue  # reaches no cell of the map
         top = xh[i, 2] + r_hr
+        if 0.0 <= fa < nx and 0.0 <= fb < ny and top <= low[int(fa), int(fb)]:
+            continue
         higher = False
         for a in range(int(max(fa - ra, 0.0)), min(int(fa + ra), nx - 1) + 1):
             for b in range(int(max(fb - rb, 0.0)), min(int(fb + rb), ny - 1) + 1):
-                if out[a, b] < top:
+                if part[a, b] < top:
                     higher = True
         if higher:
-            _splat_sphere(out, xh[i, 0], xh[i, 1], xh[i, 2], r_hr, x0, y0, hx, hy, nx, ny)
-    fill_holes(out, floor, scratch)
+            _splat_sphere(part, xh[i, 0], xh[i, 1], xh[i, 2], r_hr, x0, y0, hx, hy, nx, ny)
+
+
+@njit()
+def _window_min(h, ka, kb, out):
+    """``out`` (nx, ny) = the minimum of ``h`` over the (2 ka + 1) x (2 kb + 1) cells around each cell."""
+    nx, ny = h.shape
+    for a in range(nx):
+        for b in range(ny):
+            lo = h[a, b]
+            for p in range(max(a - ka, 0), min(a + ka + 1, nx)):
+                for q in range(max(b - kb, 0), min(b + kb + 1, ny)):
+                    lo = min(lo, h[p, q])
+            out[a, b] = lo
+
+
+@njit()
+def _max_of_maps(partial, out):
+    """``out`` (nx, ny) = the cell-wise maximum of the maps ``partial`` (chunks, nx, ny)."""
+    out[:, :] = partial[0]
+    for t in range(1, partial.shape[0]):
+        for a in range(out.shape[0]):
+            for b in range(out.shape[1]):
+                out[a, b] = max(out[a, b], partial[t, a, b])
 
 
 @njit()

@@ -82,6 +82,28 @@ def test_heightmap_leaves_out_the_bucket_load():
     assert h.max() <= s.hr.x[~inside, 2].max() + s.hr.radius + 1e-6
 
 
+def test_heightmap_is_the_exact_splat_of_the_kept_grains_with_any_thread_count(threads):
+    """The culled, chunked splat equals splatting every kept grain, for 1 and 2 threads."""
+    from sim.kernels.upsample import fill_holes, sphere_cap_heights
+
+    s = sim.scenes.build("excavator", scale=0.2)
+    s.step(150)
+    h = s.hr
+    bounds = (0.0, 0.0, s.domain_hi[0], s.domain_hi[1])
+    maps = []
+    for k in (1, 2):
+        threads(k)
+        maps.append(s.heightmap(bounds, (50, 40)))
+    np.testing.assert_array_equal(maps[0], maps[1])
+    kept = (h.alpha < 1.0) & ~s.bucket.inside(h.x)
+    ref = np.empty((50, 40))
+    sphere_cap_heights(h.x[kept], np.full(kept.sum(), h.radius), int(kept.sum()), *bounds, 50, 40,
+                       s.domain_lo[2], ref)  # fmt: skip
+    ref = ref.astype(np.float32)
+    fill_holes(ref, np.float32(s.domain_lo[2]), np.empty_like(ref))
+    np.testing.assert_allclose(maps[0], ref, rtol=0, atol=1e-6)
+
+
 def test_snapshot_restore_includes_grains():
     s = sim.scenes.build("excavator", scale=0.1)
     s.step(5)
