@@ -53,10 +53,14 @@ class NeighborGrid:
         """Move the grid onto the box [lo, hi] [m] (keeping the cell size), within its allocation.
 
         Axes that would need more cells than allocated keep the allocated count (points beyond
-        are clamped into the border cells, which stays correct, only slower).
+        are clamped into the border cells, which stays correct, only slower). A non-finite box
+        leaves the grid where it is.
         """
         lo = np.asarray(lo, dtype=np.float64)
-        dims = np.maximum(np.ceil((np.asarray(hi, dtype=np.float64) - lo) * self.inv_h).astype(np.int64), 1)
+        hi = np.asarray(hi, dtype=np.float64)
+        if not (np.all(np.isfinite(lo)) and np.all(np.isfinite(hi))):
+            return  # non-finite points: keep the current fit (the caller reports the state)
+        dims = np.maximum(np.ceil((hi - lo) * self.inv_h).astype(np.int64), 1)
         while int(np.prod(dims)) > self.max_cells:
             dims[np.argmax(dims)] -= 1
         self.origin[:] = lo
