@@ -18,27 +18,34 @@ from sim import bench, scenes
 
 
 def bar_chart(results: list[dict], png: str) -> None:
-    """Stacked bars of LR update, HR update and neighbour search per scene and mode."""
+    """Stacked bars of LR update, HR update and neighbour search per scene and mode.
+
+    The paper's total frame time (12 cores) is drawn as a black tick over each bar.
+    """
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     import numpy as np
 
-    labels, parts = [], {"lr_update": [], "hr_update": [], "neighbor_search": []}
+    labels, paper, parts = [], [], {"lr_update": [], "hr_update": [], "neighbor_search": []}
     for res in results:
         for mode in ("fixed", "adaptive"):
-            labels.append(f"{res['scene']}\n{mode}")
+            labels.append(f"{res['scene'].replace('_', ' ')}\n{mode}")
+            paper.append(bench.PAPER[res["scene"]][mode][4])
             for k in parts:
                 parts[k].append(res[mode]["mean_ms"][k])
-    fig, ax = plt.subplots(figsize=(7, 3.6), dpi=120)
+    fig, ax = plt.subplots(figsize=(8, 3.8), dpi=120)
+    x = np.arange(len(labels))
     bottom = np.zeros(len(labels))
     for k, values in parts.items():
-        ax.bar(labels, values, bottom=bottom, label=k.replace("_", " "))
+        ax.bar(x, values, bottom=bottom, label=k.replace("_", " "))
         bottom += np.asarray(values)
+    ax.hlines(paper, x - 0.4, x + 0.4, colors="black", label="paper total (12 cores)")
+    ax.set_xticks(x, labels, fontsize=8)
     ax.set_ylabel("mean ms per frame")
-    ax.set_title("Frame time per phase (this machine)")
-    ax.legend()
+    ax.set_title("Frame time per phase (this machine, 2 cores)")
+    ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.0, 1.0))
     fig.tight_layout()
     fig.savefig(png)
     plt.close(fig)
