@@ -81,12 +81,13 @@ def _inside_interval(p, v, lo, hi):
 
 
 @njit()
-def _gather_candidates(ci, cj, ck, origin, h, dims, reach, start, lx, ly, lz, lvx, lvy, lvz, lr_inv_r2, buf, idx):
+def _gather_candidates(ci, cj, ck, origin, h, dims, reach, start, lr_p, lr_v, lr_inv_r2, buf, idx):
     """Copy the LR particles whose support reaches grid cell (ci, cj, ck) into ``buf``; returns the count.
 
     A particle j is kept when the cell's box (unbounded on the grid's border sides, where points
-    are clamped in) lies within its support h_j = 3 r_j. ``buf`` (7, >= n) receives x, y, z,
-    vx, vy, vz and 1 / r^2 in grid order; ``idx`` (>= n,) the sorted index.
+    are clamped in) lies within its support h_j = 3 r_j. ``lr_p``, ``lr_v`` (3, >= n) and
+    ``lr_inv_r2`` are the LR data in grid order. ``buf`` (7, >= n) receives x, y, z, vx, vy,
+    vz and 1 / r^2; ``idx`` (>= n,) the sorted index.
     """
     box_lo0 = -math.inf if ci == 0 else origin[0] + ci * h
     box_hi0 = math.inf if ci == dims[0] - 1 else origin[0] + (ci + 1) * h
@@ -99,16 +100,13 @@ def _gather_candidates(ci, cj, ck, origin, h, dims, reach, start, lx, ly, lz, lv
         for b in range(max(cj - reach, 0), min(cj + reach + 1, dims[1])):
             base = (a * dims[1] + b) * dims[2]
             for j in range(start[base + max(ck - reach, 0)], start[base + min(ck + reach + 1, dims[2])]):
-                dx = max(box_lo0 - lx[j], 0.0, lx[j] - box_hi0)
-                dy = max(box_lo1 - ly[j], 0.0, ly[j] - box_hi1)
-                dz = max(box_lo2 - lz[j], 0.0, lz[j] - box_hi2)
+                dx = max(box_lo0 - lr_p[0, j], 0.0, lr_p[0, j] - box_hi0)
+                dy = max(box_lo1 - lr_p[1, j], 0.0, lr_p[1, j] - box_hi1)
+                dz = max(box_lo2 - lr_p[2, j], 0.0, lr_p[2, j] - box_hi2)
                 if (dx * dx + dy * dy + dz * dz) * lr_inv_r2[j] < 9.0:
-                    buf[0, nc] = lx[j]
-                    buf[1, nc] = ly[j]
-                    buf[2, nc] = lz[j]
-                    buf[3, nc] = lvx[j]
-                    buf[4, nc] = lvy[j]
-                    buf[5, nc] = lvz[j]
+                    for e in range(3):
+                        buf[e, nc] = lr_p[e, j]
+                        buf[3 + e, nc] = lr_v[e, j]
                     buf[6, nc] = lr_inv_r2[j]
                     idx[nc] = j
                     nc += 1
@@ -169,9 +167,6 @@ def advect(xh, vh, lost, m, dt, gravity, lr_p, lr_v, lr_r, lr_inv_r2, r_max, ori
     lx = lr_p[0]
     ly = lr_p[1]
     lz = lr_p[2]
-    lvx = lr_v[0]
-    lvy = lr_v[1]
-    lvz = lr_v[2]
     h = 1.0 / inv_h
     n_blocks = (m + GRAIN_BLOCK - 1) // GRAIN_BLOCK
     for worker in prange(n_workers):
@@ -202,8 +197,7 @@ def advect(xh, vh, lost, m, dt, gravity, lr_p, lr_v, lr_r, lr_inv_r2, r_max, ori
                 ):  # fmt: skip
                     continue
                 if c != cur:
-                    nc = _gather_candidates(ci, cj, ck, origin, h, dims, reach, start, lx, ly, lz, lvx, lvy, lvz,
-                                            lr_inv_r2, cb, cidx)  # fmt: skip
+                    nc = _gather_candidates(ci, cj, ck, origin, h, dims, reach, start, lr_p, lr_v, lr_inv_r2, cb, cidx)
                     cur = c
                 wsum = 0.0
                 wmax = 0.0
