@@ -19,7 +19,7 @@ import numpy as np
 from sim.errors import SimulationError
 from sim.kernels.adaptivity import classify, compact, merge_pairs, pair_for_merge, split_particles
 from sim.neighbors import NeighborGrid
-from sim.state import FLAG_MOVED
+from sim.state import FIELD_SUPPORT, FLAG_MOVED
 
 
 class Adaptivity:
@@ -86,11 +86,11 @@ class Adaptivity:
                                self.partner)  # fmt: skip
         self.n_merges = 0
         if pairs:
-            # the merged row's frame-start ball grows to hold its partner's
+            # the merged row's frame-start support ball grows to hold its partner's
             first = np.flatnonzero(self.partner[:n] > np.arange(n))
             second = self.partner[first]
             gap = np.linalg.norm(st.x_frame[first] - st.x_frame[second], axis=1)
-            st.r_frame[first] = np.maximum(st.r_frame[first], st.r_frame[second]) + gap
+            st.r_frame[first] = np.maximum(st.r_frame[first], st.r_frame[second] + gap / FIELD_SUPPORT)
             k = merge_pairs(st.x, st.v, st.v_held, st.mass, st.inv_mass, st.radius, st.level, st.cooldown, st.flags,
                             n, self.partner, p.base_mass, p.adaptive_cooldown, self.removed)  # fmt: skip
             st.n = n = compact((st.x, st.v, st.v_held, st.x_frame), (st.mass, st.inv_mass, st.radius, st.cooldown,

@@ -210,14 +210,16 @@ class Simulator:
                      self.obstacles, has_bucket, self._bucket_boxes)  # fmt: skip
         acc = (self._pair_n, self._pair_t)
         wall_acc = (self._wall_n, self._wall_t)
-        for _ in range(max(p.stabilization_iterations, 1 if adaptive else 0)):
-            # contacts evaluated at the start positions; both start and predicted positions move
-            jacobi_pass(s.x_prev, s.x_prev, n, *common, np.inf, False, 0.0, 0.0, 1.0, False, *acc, *colliders,
-                        rot0, tr0, self._eye, self._zero3, 0.0, 0.0, *wall_acc, True, s.x_pred,
+        # pre-stabilization: contacts evaluated at the start positions; both start and predicted
+        # positions move. In adaptive mode one more pass covers only the recently changed particles.
+        passes = [-np.inf] * p.stabilization_iterations + ([recent] if adaptive else [])
+        for only_after in passes:
+            jacobi_pass(s.x_prev, s.x_prev, n, *common, np.inf, only_after, False, 0.0, 0.0, 1.0, False, *acc,
+                        *colliders, rot0, tr0, self._eye, self._zero3, 0.0, 0.0, *wall_acc, True, s.x_pred,
                         s.correction)  # fmt: skip
             s.x_prev, s.correction = s.correction, s.x_prev
         for it in range(p.iterations):
-            jacobi_pass(s.x_pred, s.x_prev, n, *common, recent, True, p.friction_static, p.friction_kinetic,
+            jacobi_pass(s.x_pred, s.x_prev, n, *common, recent, -np.inf, True, p.friction_static, p.friction_kinetic,
                         p.relaxation, it == 0, *acc, *colliders, rot1, tr1, mrot, mtr,
                         p.bucket_friction_static, p.bucket_friction_kinetic, *wall_acc, False, s.x_pred,
                         s.correction)  # fmt: skip

@@ -8,6 +8,9 @@ import numpy as np
 #: the start of every frame). HR grains next to particles that did not move need no update.
 FLAG_MOVED = np.int32(4)
 
+#: Support radius of an LR particle's velocity field for the HR grains, in its radii.
+FIELD_SUPPORT = 3.0
+
 
 class ParticleState:
     """LR particle arrays of a fixed ``capacity``; the live particles are the first :attr:`n` rows.
@@ -31,9 +34,9 @@ class ParticleState:
             float64.
         x_frame: positions at the start of the current frame [m], shape (capacity, 3), float64.
         r_frame: radii at the start of the current frame [m], shape (capacity,), float64. Together
-            with ``x_frame``, the ball of radius k * r_frame around x_frame holds the k-radius balls
-            of every particle this row replaced during the frame (merges and splits keep it so),
-            which tells the HR update where the LR field may have changed.
+            with ``x_frame``, the ball of radius ``FIELD_SUPPORT * r_frame`` around x_frame holds
+            the field supports of every particle this row replaced during the frame (merges and
+            splits keep it so), which tells the HR update where the LR field may have changed.
         correction: scratch positions for the Jacobi double buffer [m], shape (capacity, 3), float64;
             the solver swaps it with ``x_prev`` / ``x_pred``, so hold no references to those.
     """

@@ -21,7 +21,7 @@ from sim.kernels.upsample import (
     sample_in_spheres,
 )
 from sim.neighbors import NeighborGrid
-from sim.state import FLAG_MOVED
+from sim.state import FIELD_SUPPORT, FLAG_MOVED
 
 #: Corner signs of a box, (8, 3).
 _SIGNS = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)], dtype=np.float64)
@@ -52,8 +52,9 @@ class HRParticles:
         n_reseeded: grains re-seeded in the last update.
     """
 
-    #: Support radius of an LR particle's velocity kernel, in its radii (h_j = 3 r_j).
-    SUPPORT = 3.0
+    #: Support radius of an LR particle's velocity kernel, in its radii (h_j = 3 r_j; the
+    #: advection kernel's weight is written for this value).
+    SUPPORT = FIELD_SUPPORT
     #: A grain slower than this [m/s] after its update stops: without it a grain resting on the
     #: floor outside the LR spheres keeps a geometrically decaying creep and is never still.
     REST_SPEED = 1e-4

@@ -64,8 +64,8 @@ def _friction(sx, sy, sz, nx, ny, nz, normal_sum, friction_sum, mu_s, mu_k):
 
 
 @njit(inline="always")
-def _particle_correction(i, pos, ref, radius, inv_mass, nbr, count, cooldown, recent, friction, mu_s, mu_k, omega,
-                         first, pair_n, pair_t):  # fmt: skip
+def _particle_correction(i, pos, ref, radius, inv_mass, nbr, count, cooldown, recent, only_after, friction, mu_s,
+                         mu_k, omega, first, pair_n, pair_t):  # fmt: skip
     """Averaged, relaxed correction of particle ``i`` from its particle contacts (Jacobi).
 
     Constraints are evaluated at ``pos``; friction slips are measured from ``ref``. A contact
@@ -73,6 +73,7 @@ def _particle_correction(i, pos, ref, radius, inv_mass, nbr, count, cooldown, re
     neighbour-list slot, the normal correction and the friction applied so far this substep.
     A contact with a particle whose ``cooldown`` exceeds ``recent`` (it was just merged or split)
     targets ``min(r_i + r_j, start distance)``: its start overlap may stay, it may not grow.
+    Only contacts with a particle whose ``cooldown`` exceeds ``only_after`` count (``-inf``: all).
     """
     px = pos[i, 0]
     py = pos[i, 1]
@@ -99,7 +100,7 @@ def _particle_correction(i, pos, ref, radius, inv_mass, nbr, count, cooldown, re
         dz = pz - pos[j, 2]
         d2 = dx * dx + dy * dy + dz * dz
         rr = ri + radius[j]
-        if d2 >= rr * rr:
+        if d2 >= rr * rr or max(cooldown[i], cooldown[j]) <= only_after:
             continue
         if soft and (cooldown[i] > recent or cooldown[j] > recent):
             s2 = (ref[i, 0] - ref[j, 0]) ** 2 + (ref[i, 1] - ref[j, 1]) ** 2 + (ref[i, 2] - ref[j, 2]) ** 2
@@ -221,7 +222,8 @@ def _collide_point(i, px, py, pz, ri, ref, friction, first,
 
 
 @pnjit()
-def jacobi_pass(src, ref, n, radius, inv_mass, nbr, count, cooldown, recent, friction, mu_s, mu_k, omega, first,
+def jacobi_pass(src, ref, n, radius, inv_mass, nbr, count, cooldown, recent, only_after, friction, mu_s, mu_k, omega,
+                first,
                 pair_n, pair_t, lo, hi, wall_mu_s, wall_mu_k, obstacles,
                 has_bucket, bucket_boxes, b_rot, b_trans, m_rot, m_trans, bucket_mu_s, bucket_mu_k,
                 wall_n, wall_t, stabilize, shifted, dst):  # fmt: skip
@@ -236,6 +238,8 @@ def jacobi_pass(src, ref, n, radius, inv_mass, nbr, count, cooldown, recent, fri
         n: number of live particles. radius [m], inv_mass [1/kg]: (>= n,).
         nbr, count: neighbour lists from ``build_neighbor_lists``.
         cooldown [s], recent [s]: see :func:`_particle_correction` (``inf`` disables).
+        only_after [s]: only contacts with a particle whose cooldown exceeds it count (``-inf``:
+            every contact); the colliders always apply.
         friction: apply friction (False in pre-stabilization). mu_s, mu_k: particle friction.
         omega: relaxation factor. first: first friction pass of the substep (reset accumulators).
         pair_n, pair_t: per neighbour slot accumulators [m], (>= n, K).
@@ -252,8 +256,8 @@ def jacobi_pass(src, ref, n, radius, inv_mass, nbr, count, cooldown, recent, fri
         dst: output positions [m], (>= n, 3); must not alias ``src``.
     """
     for i in prange(n):
-        cx, cy, cz = _particle_correction(i, src, ref, radius, inv_mass, nbr, count, cooldown, recent, friction,
-                                          mu_s, mu_k, omega, first, pair_n, pair_t)  # fmt: skip
+        cx, cy, cz = _particle_correction(i, src, ref, radius, inv_mass, nbr, count, cooldown, recent, only_after,
+                                          friction, mu_s, mu_k, omega, first, pair_n, pair_t)  # fmt: skip
         px, py, pz = _collide_point(
             i, src[i, 0] + cx, src[i, 1] + cy, src[i, 2] + cz, radius[i], ref, friction, first,
             lo, hi, wall_mu_s, wall_mu_k, obstacles, has_bucket, bucket_boxes, b_rot, b_trans,
