@@ -81,9 +81,9 @@ class Adaptivity:
             st.r_frame[n:new_n] = st.r_frame[:n][heavy]
             self.n_splits = new_n - n
             st.n = n = new_n
-        pairs = pair_for_merge(st.x, st.v, st.mass, n, self.status, s.grid.nbr, s.grid.count,
+        pairs = pair_for_merge(st.x, st.v, st.mass, st.radius, n, self.status, s.grid.nbr, s.grid.count,
                                p.adaptive_max_mass * p.base_mass * 1.0000001, p.adaptive_merge_speed,
-                               self.partner)  # fmt: skip
+                               p.adaptive_merge_room * p.radius, self.partner)  # fmt: skip
         self.n_merges = 0
         if pairs:
             # the merged row's frame-start support ball grows to hold its partner's

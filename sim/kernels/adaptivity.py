@@ -144,13 +144,36 @@ def classify(x, v, radius, mass, cooldown, n, origin, inv_h, dims, start, order,
 
 
 @njit()
-def pair_for_merge(x, v, mass, n, status, nbr, count, max_mass, rel_speed, partner):
+def _merge_overlap(x, mass, radius, nbr, count, i, j):
+    """Largest overlap [m] of the sphere merged from i and j with the other neighbours of either."""
+    m = mass[i] + mass[j]
+    c0 = (mass[i] * x[i, 0] + mass[j] * x[j, 0]) / m
+    c1 = (mass[i] * x[i, 1] + mass[j] * x[j, 1]) / m
+    c2 = (mass[i] * x[i, 2] + mass[j] * x[j, 2]) / m
+    r = (radius[i] ** 3 + radius[j] ** 3) ** (1.0 / 3.0)
+    worst = 0.0
+    cap = nbr.shape[1]
+    for side in range(2):
+        p = i if side == 0 else j
+        for a in range(min(count[p], cap)):
+            k = nbr[p, a]
+            if k == i or k == j:
+                continue
+            d = math.sqrt((x[k, 0] - c0) ** 2 + (x[k, 1] - c1) ** 2 + (x[k, 2] - c2) ** 2)
+            worst = max(worst, r + radius[k] - d)
+    return worst
+
+
+@njit()
+def pair_for_merge(x, v, mass, radius, n, status, nbr, count, max_mass, rel_speed, room, partner):
     """Greedy, deterministic pairing of mergeable neighbours; returns the number of pairs.
 
     Particles are visited in index order; each takes its nearest still-free mergeable
-    neighbour whose combined mass stays within ``max_mass`` and whose velocity differs by
-    less than ``rel_speed``. ``partner`` (>= n,) int64 gets the partner index or -1; the lower
-    index of a pair keeps the merged particle.
+    neighbour whose combined mass stays within ``max_mass``, whose velocity differs by less
+    than ``rel_speed``, and for which the merged sphere (radius cbrt(r_i^3 + r_j^3) at the
+    centre of mass) overlaps no other neighbour of the pair by more than ``room`` [m].
+    ``partner`` (>= n,) int64 gets the partner index or -1; the lower index of a pair keeps
+    the merged particle.
     """
     for i in range(n):
         partner[i] = -1
@@ -173,7 +196,7 @@ def pair_for_merge(x, v, mass, n, status, nbr, count, max_mass, rel_speed, partn
             if dvx * dvx + dvy * dvy + dvz * dvz >= rel_speed * rel_speed:
                 continue
             d2 = (x[i, 0] - x[j, 0]) ** 2 + (x[i, 1] - x[j, 1]) ** 2 + (x[i, 2] - x[j, 2]) ** 2
-            if d2 < best_d2:
+            if d2 < best_d2 and _merge_overlap(x, mass, radius, nbr, count, i, j) <= room:
                 best_d2 = d2
                 best = j
         if best >= 0:
