@@ -3,11 +3,13 @@
 Once per frame :meth:`Adaptivity.apply` classifies the LR particles, splits boundary particles
 heavier than the base mass (paper Eq. 2) and merges pairs of slow, co-moving interior particles
 (paper Eq. 1). Merges and splits create overlaps. The solver must not push them apart the usual
-way, which would turn each overlap into velocity and inject kinetic energy. So in adaptive mode
-an overlap present at the start of a substep opens at most ``SimParams.adaptive_open_speed``
-fast (2 cm/s by default: the velocity it creates is that small), while the held overlap
-keeps carrying friction, so the sand around a merged particle rearranges slowly instead of
-flowing. Everything happens inside the fixed capacity of the particle state.
+way, which would turn each overlap into velocity and inject kinetic energy. So for contacts of a
+particle that changed recently (within ``SimParams.adaptive_settle_time``) the main solve only
+forbids the overlap to grow beyond what it was at the start of the substep, and the
+pre-stabilization pass (contacts solved at the start positions, moving start and predicted
+positions together) removes it without creating any velocity: the paper's "subtract the
+velocity along the direction the overlap is resolved in", done exactly. Everything happens
+inside the fixed capacity of the particle state.
 """
 
 from __future__ import annotations

@@ -124,9 +124,9 @@ class SimParams:
     at most this many base radii (large: no limit)."""
     adaptive_cooldown: float = _f(0.3, 0.0, 100.0)
     """Time a merged or split particle must wait before it changes again [s]."""
-    adaptive_open_speed: float = _f(0.02, 1e-6, 10.0)
-    """In adaptive mode an overlap present at the start of a substep opens at most this fast
-    [m/s]: merges and splits create overlaps, and opening them at once would inject energy."""
+    adaptive_settle_time: float = _f(0.25, 0.0, 100.0)
+    """For this long after a merge or split, overlaps of the particle are removed without
+    creating velocity [s] (at most ``adaptive_cooldown``)."""
 
     # --- high-resolution grains --------------------------------------------------------------
     hr_per_lr: int = _i(20, 0, 64)
@@ -136,6 +136,11 @@ class SimParams:
         validate_fields(self)
         if not isinstance(self.adaptive, bool):
             raise TypeError(f"SimParams.adaptive must be a bool, got {self.adaptive!r}")
+        if self.adaptive_settle_time > self.adaptive_cooldown:
+            raise ValueError(
+                f"SimParams.adaptive_settle_time = {self.adaptive_settle_time!r} is out of range; "
+                f"allowed [0, adaptive_cooldown = {self.adaptive_cooldown!r}]"
+            )
         if self.adaptive_merge_offset > self.adaptive_split_offset:
             raise ValueError(
                 f"SimParams.adaptive_merge_offset = {self.adaptive_merge_offset!r} is out of range; "

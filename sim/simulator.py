@@ -201,24 +201,26 @@ class Simulator:
             self._rebuild_neighbors(s.x_pred)
         t_ns = time.perf_counter() - t0
         g = self.grid
-        common = (s.radius, s.inv_mass, g.nbr, g.count)
-        # adaptive mode: merges and splits create overlaps; opened at once they would turn into
-        # velocity (injected kinetic energy), so an overlap opens at most adaptive_open_speed fast
+        common = (s.radius, s.inv_mass, g.nbr, g.count, s.cooldown)
+        # contacts of recently merged or split particles may keep their start overlap in the main
+        # solve; pre-stabilization removes it without velocity (see sim.adaptivity)
         adaptive = self.adaptivity is not None
-        max_open = p.adaptive_open_speed * dt if adaptive else np.inf
+        recent = p.adaptive_cooldown - p.adaptive_settle_time if adaptive else np.inf
         colliders = (self.domain_lo, self.domain_hi, p.boundary_friction_static, p.boundary_friction_kinetic,
                      self.obstacles, has_bucket, self._bucket_boxes)  # fmt: skip
         acc = (self._pair_n, self._pair_t)
         wall_acc = (self._wall_n, self._wall_t)
-        for _ in range(p.stabilization_iterations):
-            # contacts evaluated at the start positions; both start and predicted positions move
-            jacobi_pass(s.x_prev, s.x_prev, n, *common, np.inf, 0.0, False, 0.0, 0.0, 1.0, False, *acc, *colliders,
-                        rot0, tr0, self._eye, self._zero3, 0.0, 0.0, *wall_acc, True, s.x_pred,
+        # pre-stabilization: contacts evaluated at the start positions; both start and predicted
+        # positions move. In adaptive mode one more pass covers only the recently changed particles.
+        passes = [-np.inf] * p.stabilization_iterations + ([recent] if adaptive else [])
+        for only_after in passes:
+            jacobi_pass(s.x_prev, s.x_prev, n, *common, np.inf, only_after, False, 0.0, 0.0, 1.0, False, *acc,
+                        *colliders, rot0, tr0, self._eye, self._zero3, 0.0, 0.0, *wall_acc, True, s.x_pred,
                         s.correction)  # fmt: skip
             s.x_prev, s.correction = s.correction, s.x_prev
         for it in range(p.iterations):
-            jacobi_pass(s.x_pred, s.x_prev, n, *common, max_open, 1.0 / p.iterations, True, p.friction_static,
-                        p.friction_kinetic, p.relaxation, it == 0, *acc, *colliders, rot1, tr1, mrot, mtr,
+            jacobi_pass(s.x_pred, s.x_prev, n, *common, recent, -np.inf, True, p.friction_static, p.friction_kinetic,
+                        p.relaxation, it == 0, *acc, *colliders, rot1, tr1, mrot, mtr,
                         p.bucket_friction_static, p.bucket_friction_kinetic, *wall_acc, False, s.x_pred,
                         s.correction)  # fmt: skip
             s.x_pred, s.correction = s.correction, s.x_pred

@@ -64,18 +64,16 @@ def _friction(sx, sy, sz, nx, ny, nz, normal_sum, friction_sum, mu_s, mu_k):
 
 
 @njit(inline="always")
-def _particle_correction(i, pos, ref, radius, inv_mass, nbr, count, max_open, held_share, friction, mu_s, mu_k,
-                         omega, first, pair_n, pair_t):  # fmt: skip
+def _particle_correction(i, pos, ref, radius, inv_mass, nbr, count, cooldown, recent, only_after, friction, mu_s,
+                         mu_k, omega, first, pair_n, pair_t):  # fmt: skip
     """Averaged, relaxed correction of particle ``i`` from its particle contacts (Jacobi).
 
     Constraints are evaluated at ``pos``; friction slips are measured from ``ref``. A contact
     counts once in the average, normal and friction together. ``pair_n`` / ``pair_t`` hold, per
     neighbour-list slot, the normal correction and the friction applied so far this substep.
-    A contact that overlaps at the start of the substep opens by at most ``max_open`` [m]
-    (``inf``: at once): its target distance is ``min(r_i + r_j, start distance + max_open)``.
-    The friction bound of a contact held open that way counts ``held_share`` of its whole
-    overlap per iteration (1 / iterations: the whole overlap once per substep), so an overlap
-    that stays still carries its friction.
+    A contact with a particle whose ``cooldown`` exceeds ``recent`` (it was just merged or split)
+    targets ``min(r_i + r_j, start distance)``: its start overlap may stay, it may not grow.
+    Only contacts with a particle whose ``cooldown`` exceeds ``only_after`` count (``-inf``: all).
     """
     px = pos[i, 0]
     py = pos[i, 1]
@@ -89,7 +87,7 @@ def _particle_correction(i, pos, ref, radius, inv_mass, nbr, count, max_open, he
     cy = 0.0
     cz = 0.0
     nc = 0
-    capped = max_open < math.inf
+    soft = recent < math.inf
     k = min(count[i], nbr.shape[1])
     reset = friction and first  # the accumulators start afresh every substep
     for a in range(k):
@@ -102,13 +100,14 @@ def _particle_correction(i, pos, ref, radius, inv_mass, nbr, count, max_open, he
         dz = pz - pos[j, 2]
         d2 = dx * dx + dy * dy + dz * dz
         rr = ri + radius[j]
-        if d2 >= rr * rr:
+        if d2 >= rr * rr or max(cooldown[i], cooldown[j]) <= only_after:
             continue
-        full = rr
-        if capped:
+        if soft and (cooldown[i] > recent or cooldown[j] > recent):
             s2 = (ref[i, 0] - ref[j, 0]) ** 2 + (ref[i, 1] - ref[j, 1]) ** 2 + (ref[i, 2] - ref[j, 2]) ** 2
             if s2 < rr * rr:
-                rr = min(rr, math.sqrt(s2) + max_open)
+                rr = math.sqrt(s2)
+                if d2 >= rr * rr:
+                    continue
         if d2 > 0.0:
             dist = math.sqrt(d2)
             nx = dx / dist
@@ -119,13 +118,13 @@ def _particle_correction(i, pos, ref, radius, inv_mass, nbr, count, max_open, he
             nx = 0.0
             ny = 0.0
             nz = 1.0 if i > j else -1.0
-        depth = max(rr - dist, 0.0)
+        depth = rr - dist
         share = wi / (wi + inv_mass[j])
         cx += share * depth * nx
         cy += share * depth * ny
         cz += share * depth * nz
         if friction:
-            pair_n[i, a] += depth if rr == full else max(depth, held_share * (full - dist))
+            pair_n[i, a] += depth
             fx, fy, fz, applied = _friction(
                 six - (pos[j, 0] - ref[j, 0]),
                 siy - (pos[j, 1] - ref[j, 1]),
@@ -223,7 +222,8 @@ def _collide_point(i, px, py, pz, ri, ref, friction, first,
 
 
 @pnjit()
-def jacobi_pass(src, ref, n, radius, inv_mass, nbr, count, max_open, held_share, friction, mu_s, mu_k, omega, first,
+def jacobi_pass(src, ref, n, radius, inv_mass, nbr, count, cooldown, recent, only_after, friction, mu_s, mu_k, omega,
+                first,
                 pair_n, pair_t, lo, hi, wall_mu_s, wall_mu_k, obstacles,
                 has_bucket, bucket_boxes, b_rot, b_trans, m_rot, m_trans, bucket_mu_s, bucket_mu_k,
                 wall_n, wall_t, stabilize, shifted, dst):  # fmt: skip
@@ -237,7 +237,9 @@ def jacobi_pass(src, ref, n, radius, inv_mass, nbr, count, max_open, held_share,
         ref: start-of-substep positions, friction slips are measured from them [m], (>= n, 3).
         n: number of live particles. radius [m], inv_mass [1/kg]: (>= n,).
         nbr, count: neighbour lists from ``build_neighbor_lists``.
-        max_open [m], held_share: see :func:`_particle_correction` (``inf``, 0: no cap).
+        cooldown [s], recent [s]: see :func:`_particle_correction` (``inf`` disables).
+        only_after [s]: only contacts with a particle whose cooldown exceeds it count (``-inf``:
+            every contact); the colliders always apply.
         friction: apply friction (False in pre-stabilization). mu_s, mu_k: particle friction.
         omega: relaxation factor. first: first friction pass of the substep (reset accumulators).
         pair_n, pair_t: per neighbour slot accumulators [m], (>= n, K).
@@ -254,8 +256,8 @@ def jacobi_pass(src, ref, n, radius, inv_mass, nbr, count, max_open, held_share,
         dst: output positions [m], (>= n, 3); must not alias ``src``.
     """
     for i in prange(n):
-        cx, cy, cz = _particle_correction(i, src, ref, radius, inv_mass, nbr, count, max_open, held_share, friction,
-                                          mu_s, mu_k, omega, first, pair_n, pair_t)  # fmt: skip
+        cx, cy, cz = _particle_correction(i, src, ref, radius, inv_mass, nbr, count, cooldown, recent, only_after,
+                                          friction, mu_s, mu_k, omega, first, pair_n, pair_t)  # fmt: skip
         px, py, pz = _collide_point(
             i, src[i, 0] + cx, src[i, 1] + cy, src[i, 2] + cz, radius[i], ref, friction, first,
             lo, hi, wall_mu_s, wall_mu_k, obstacles, has_bucket, bucket_boxes, b_rot, b_trans,
