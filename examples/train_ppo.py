@@ -20,28 +20,36 @@ import numpy as np
 
 
 def evaluate(policy_fn, episodes: int, seed0: int = 1000, env_kwargs: dict | None = None) -> dict:
-    """Mean dumped mass, success rate and return of ``policy_fn(obs, env) -> action`` on seeded episodes."""
+    """Mean dumped and spilled mass, success rate, return and length of ``policy_fn(obs, env) -> action``.
+
+    Episodes are seeded ``seed0``, ``seed0 + 1``, ...; masses in kg.
+    """
     import gymnasium as gym
 
     import gran_env  # noqa: F401
 
     env = gym.make("GranEnv/Excavate-v0", **(env_kwargs or {}))
-    dumped, success, returns = [], [], []
+    dumped, spilled, success, returns, lengths = [], [], [], [], []
     for k in range(episodes):
         obs, info = env.reset(seed=seed0 + k)
         env.action_space.seed(seed0 + k)
         total = 0.0
+        steps = 0
         while True:
             obs, r, term, trunc, info = env.step(policy_fn(obs, env))
             total += r
+            steps += 1
             if term or trunc:
                 break
         dumped.append(info["mass_dumped"])
+        spilled.append(info["mass_spilled"])
         success.append(info["success"])
         returns.append(total)
+        lengths.append(steps)
     env.close()
-    return {"episodes": episodes, "mean_dumped_kg": float(np.mean(dumped)), "success_rate": float(np.mean(success)),
-            "mean_return": float(np.mean(returns))}  # fmt: skip
+    return {"episodes": episodes, "mean_dumped_kg": float(np.mean(dumped)), "mean_spilled_kg": float(np.mean(spilled)),
+            "success_rate": float(np.mean(success)), "mean_return": float(np.mean(returns)),
+            "mean_steps": float(np.mean(lengths))}  # fmt: skip
 
 
 def learning_curve(monitor_dir: pathlib.Path, png: pathlib.Path) -> None:
