@@ -158,3 +158,32 @@ def test_settled_pile_heightmap_matches_the_lr_surface_and_grains_do_not_drift()
     lr_map = s.surface_heights(bounds, (cells, cells))
     covered = lr_map > 1e-3
     assert np.sqrt(np.mean((hr_map - lr_map)[covered] ** 2)) <= 0.5 * s.params.radius
+
+
+def test_field_change_marking_covers_old_and_new_support_and_nothing_far():
+    """A moved LR particle flags every cell its support reached at the frame start or reaches now."""
+    from sim.kernels.upsample import mark_active_cells
+    from sim.state import FLAG_MOVED
+
+    origin = np.zeros(3)
+    h = 0.05
+    dims = np.array([20, 20, 20], dtype=np.int64)
+    # particle 0 moved 5 cm this frame; nine others rest in a corner
+    x = np.vstack([[0.5, 0.5, 0.5], 0.1 + 0.05 * np.arange(9)[:, None] * np.array([1.0, 0.0, 0.0])])
+    x[1:, 1:] = 0.1
+    x_frame = x.copy()
+    x_frame[0, 0] = 0.45
+    radius = np.full(10, 0.025)
+    flags = np.zeros(10, dtype=np.int32)
+    flags[0] = FLAG_MOVED
+    active = np.zeros(dims.prod(), dtype=np.uint8)
+    everything = mark_active_cells(x, x_frame, radius, radius.copy(), 10, np.zeros((10, 3)), flags, FLAG_MOVED, 3.0,
+                                   origin, 1 / h, dims, False, active)  # fmt: skip
+    assert not everything
+    centres = (np.stack(np.meshgrid(*[np.arange(20)] * 3, indexing="ij"), -1).reshape(-1, 3) + 0.5) * h
+    support = 3 * radius[0]
+    for p in (x[0], x_frame[0]):  # every cell whose centre lies in either support ball is flagged
+        inside = np.linalg.norm(centres - p, axis=1) < support
+        assert np.all(active[inside] == 1)
+    far = np.linalg.norm(centres - x[0], axis=1) > support + 0.05 + np.sqrt(3) * h
+    assert np.all(active[far] == 0)  # nothing far away, in particular not around the resting particle
