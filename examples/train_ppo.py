@@ -149,7 +149,9 @@ def main(argv: list[str] | None = None) -> int:
     options = {} if args.progress_weight is None else {"progress_weight": args.progress_weight}
     env = make_vec_env(env_id, n_envs=args.n_envs, seed=args.seed, vec_env_cls=vec_cls, vec_env_kwargs=vec_kwargs,
                        monitor_dir=str(out / "monitor"), env_kwargs={"num_threads": 1, **options})  # fmt: skip
-    eval_env = make_vec_env(env_id, n_envs=1, seed=args.seed + 10_000, env_kwargs=options)
+    # the same vector-env type as training (stable-baselines3 warns otherwise)
+    eval_env = make_vec_env(env_id, n_envs=1, seed=args.seed + 10_000, vec_env_cls=vec_cls, vec_env_kwargs=vec_kwargs,
+                            env_kwargs={"num_threads": 1, **options})  # fmt: skip
     tensorboard = str(out / "tb") if importlib.util.find_spec("tensorboard") else None
     model = PPO("MultiInputPolicy", env, n_steps=args.n_steps, batch_size=128, n_epochs=5, learning_rate=3e-4,
                 gamma=0.99, gae_lambda=0.95, ent_coef=0.005, clip_range=0.2, seed=args.seed, verbose=0,
