@@ -126,9 +126,11 @@ class HRParticles:
         """Re-seed grains lost for too long, then advect all grains for ``dt`` [s] by the LR field.
 
         Re-seeding comes first so that the advection's collider projection also covers the
-        re-seeded grains. Unless ``force``, grains at rest among LR particles that did not move
-        this frame are skipped (their update would change nothing); the simulator forces a full
-        update after anything that changes the LR set outside a frame (restore, adaptivity).
+        re-seeded grains. Unless ``force``, a grain whose last update changed nothing is skipped
+        while no LR particle whose field reaches it moved (its update would change nothing);
+        merges and splits carry the replaced particles' places along (``ParticleState.x_frame``,
+        ``r_frame``), and the simulator forces a full update after anything that changes the LR
+        set outside a frame (adding particles, restore).
         """
         lost = self.lost > self.MAX_LOST
         self.n_reseeded = 0
