@@ -66,11 +66,15 @@ def learning_curve(monitor_dir: pathlib.Path, png: pathlib.Path) -> None:
     df = df.sort_values("t")
     steps = np.cumsum(df["l"].to_numpy())
     ret = df["r"].to_numpy()
-    window = max(1, len(ret) // 20)
-    smooth = np.convolve(ret, np.ones(window) / window, mode="valid")
+    # mean return of the episodes ending in each of 24 equal spans of environment steps
+    edges = np.linspace(0, steps[-1], 25)
+    which = np.clip(np.searchsorted(edges, steps, side="left") - 1, 0, 23)
+    filled = [b for b in range(24) if np.any(which == b)]
+    means = [ret[which == b].mean() for b in filled]
+    centres = [(edges[b] + edges[b + 1]) / 2 for b in filled]
     fig, ax = plt.subplots(figsize=(6, 3.5), dpi=120)
     ax.plot(steps, ret, ".", alpha=0.3, label="episode return")
-    ax.plot(steps[window - 1 :], smooth, "-", label=f"mean of {window}")
+    ax.plot(centres, means, "-o", ms=3, label=f"mean per {edges[1]:,.0f} steps")
     ax.set_xlabel("environment steps")
     ax.set_ylabel("return")
     ax.set_title("PPO on GranEnv/Excavate-v0")
