@@ -17,3 +17,15 @@ def test_bench_both_modes_prints_table1_layout(capsys):
     assert bench.main(["--scene", "excavator", "--mode", "both", "--frames", "3", "--scale", "0.05"]) == 0
     out = capsys.readouterr().out
     assert "| excavator | fixed |" in out and "| excavator | adaptive |" in out
+
+
+def test_energy_check_reports_every_pass_and_the_pass_itself_adds_no_energy(capsys):
+    """Merges are inelastic and splits keep the kinetic energy: a pass never raises it."""
+    from sim import energy
+
+    assert energy.main(["--scene", "compact_box", "--frames", "40", "--scale", "0.1"]) == 0
+    result = json.loads(capsys.readouterr().out)
+    assert result["scene"] == "compact_box" and result["passes"] > 0
+    assert result["pass_ratio_max"] <= 1.0 + 1e-9
+    assert result["substep_ratio_max"] >= result["substep_ratio_median"] > 0
+    assert 0 <= result["over_tolerance"] <= result["passes"]

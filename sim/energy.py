@@ -1,0 +1,97 @@
+"""Energy check of adaptivity: does a merge/split pass inject kinetic energy? Prints JSON.
+
+Usage::
+
+    python -m sim.energy --scene piling --frames 240 --scale 0.4
+
+The scene runs in adaptive mode. Every frame the adaptivity pass is taken out of the frame and
+run by hand: the state is saved, the pass and one more substep run, the state is restored and
+the substep runs without the pass, then the run continues with the pass applied. For each frame
+whose pass merged or split something this gives the kinetic energy before and after the pass,
+and after the next substep with and without it; the issue's criterion compares the last two
+(gravity and contacts change the energy in a substep either way). The absolute floor per pass
+is the kinetic energy of one base particle at 1 cm/s per changed particle.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import sys
+
+from sim import scenes
+
+#: Speed [m/s] of the absolute floor: a base particle at this speed per changed particle.
+FLOOR_SPEED = 0.01
+#: Relative tolerance of the criterion.
+TOLERANCE = 0.01
+
+
+def run(scene: str, frames: int, *, scale: float = 1.0, seed: int = 0) -> dict:
+    """Run ``scene`` adaptively for ``frames`` frames, checking every pass; returns the summary.
+
+    Returns:
+        dict with ``passes`` (frames whose pass changed something), ``pass_ratio_max`` (largest
+        KE after / before a pass), ``substep_ratio_median`` and ``substep_ratio_max`` (KE after
+        the next substep with / without the pass), ``over_tolerance`` (passes above 1 % plus the
+        floor) and ``worst`` (that frame's figures).
+    """
+    sim = scenes.build(scene, seed=seed, scale=scale, hr_per_lr=0, adaptive=True)
+    adaptivity = sim.adaptivity
+    dt = sim.params.dt
+    floor_per_particle = 0.5 * sim.params.base_mass * FLOOR_SPEED**2
+    rows = []
+    for frame in range(frames):
+        sim.adaptivity = None  # the frame without its pass ...
+        sim.step(1)
+        sim.adaptivity = adaptivity
+        snap = sim.snapshot()
+        before = sim.kinetic_energy()
+        adaptivity.apply()  # ... which runs here, by hand
+        after = sim.kinetic_energy()
+        changed = adaptivity.n_merges + adaptivity.n_splits
+        sim._substep(dt)
+        with_pass = sim.kinetic_energy()
+        sim.restore(snap)
+        sim._substep(dt)
+        without = sim.kinetic_energy()
+        sim.restore(snap)
+        adaptivity.apply()
+        if changed:
+            rows.append({"frame": frame, "changed": changed, "before": before, "after_pass": after,
+                         "after_substep": with_pass, "after_substep_without_pass": without})  # fmt: skip
+    pass_ratios = [r["after_pass"] / r["before"] for r in rows if r["before"] > 0]
+    sub_ratios = [r["after_substep"] / r["after_substep_without_pass"] for r in rows
+                  if r["after_substep_without_pass"] > 0]  # fmt: skip
+    excess = [r["after_substep"] - (1 + TOLERANCE) * r["after_substep_without_pass"] - r["changed"] * floor_per_particle
+              for r in rows]  # fmt: skip
+    worst = rows[max(range(len(rows)), key=excess.__getitem__)] if rows else None
+    return {
+        "scene": scene, "frames": frames, "scale": scale, "passes": len(rows),
+        "pass_ratio_max": max(pass_ratios, default=1.0),
+        "substep_ratio_median": statistics.median(sub_ratios) if sub_ratios else 1.0,
+        "substep_ratio_max": max(sub_ratios, default=1.0),
+        "over_tolerance": sum(e > 0 for e in excess),
+        "worst": worst,
+    }  # fmt: skip
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Command-line entry point."""
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--scene", choices=(*scenes.NAMES, "all"), default="piling")
+    ap.add_argument("--frames", type=int, default=240)
+    ap.add_argument("--scale", type=float, default=1.0)
+    ap.add_argument("--seed", type=int, default=0)
+    args = ap.parse_args(argv)
+    if args.frames < 1:
+        ap.error("--frames must be positive")
+    names = scenes.NAMES if args.scene == "all" else (args.scene,)
+    results = [run(name, args.frames, scale=args.scale, seed=args.seed) for name in names]
+    print(json.dumps(results[0] if len(results) == 1 else {"results": results}, indent=2))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
