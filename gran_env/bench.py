@@ -11,7 +11,6 @@ Single process, random actions, after one warm-up episode start (numba cache loa
 from __future__ import annotations
 
 import argparse
-import json
 import statistics
 import sys
 import time
@@ -21,6 +20,7 @@ import numba
 
 import gran_env  # noqa: F401
 from gran_env.config import PRESETS
+from sim.bench import emit_json
 
 
 def run(preset: str, steps: int, resets: int = 10, seed: int = 0) -> dict:
@@ -66,12 +66,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--resets", type=int, default=10)
     ap.add_argument("--json", metavar="PATH")
     args = ap.parse_args(argv)
-    result = run(args.preset, args.steps, args.resets)
-    text = json.dumps(result, indent=2)
-    print(text)
-    if args.json:
-        with open(args.json, "w") as fh:
-            fh.write(text + "\n")
+    emit_json(run(args.preset, args.steps, args.resets), args.json)
     return 0
 
 

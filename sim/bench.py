@@ -133,15 +133,19 @@ def main(argv: list[str] | None = None) -> int:
     modes = ("fixed", "adaptive") if args.mode == "both" else (args.mode,)
     names = scenes.NAMES if args.scene == "all" else (args.scene,)
     results = [run(name, args.frames, scale=args.scale, seed=args.seed, modes=modes) for name in names]
-    result = results[0] if len(results) == 1 else {"results": results}
-    text = json.dumps(result, indent=2)
-    print(text)
+    emit_json(results[0] if len(results) == 1 else {"results": results}, args.json)
     if args.mode == "both":
         print(table(results))
-    if args.json:
-        with open(args.json, "w") as fh:
-            fh.write(text + "\n")
     return 0
+
+
+def emit_json(result: dict, path: str | None = None) -> None:
+    """Print ``result`` as indented JSON and, if ``path`` is given, also write it there."""
+    text = json.dumps(result, indent=2)
+    print(text)
+    if path:
+        with open(path, "w") as fh:
+            fh.write(text + "\n")
 
 
 if __name__ == "__main__":

@@ -16,11 +16,11 @@ is the kinetic energy of one base particle at 1 cm/s per changed particle.
 from __future__ import annotations
 
 import argparse
-import json
 import statistics
 import sys
 
 from sim import scenes
+from sim.bench import emit_json
 
 #: Speed [m/s] of the absolute floor: a base particle at this speed per changed particle.
 FLOOR_SPEED = 0.01
@@ -89,7 +89,7 @@ def main(argv: list[str] | None = None) -> int:
         ap.error("--frames must be positive")
     names = scenes.NAMES if args.scene == "all" else (args.scene,)
     results = [run(name, args.frames, scale=args.scale, seed=args.seed) for name in names]
-    print(json.dumps(results[0] if len(results) == 1 else {"results": results}, indent=2))
+    emit_json(results[0] if len(results) == 1 else {"results": results})
     return 0
 
 
