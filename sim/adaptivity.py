@@ -83,7 +83,8 @@ class Adaptivity:
             st.n = n = new_n
         pairs = pair_for_merge(st.x, st.v, st.mass, st.radius, n, self.status, s.grid.nbr, s.grid.count,
                                p.adaptive_max_mass * p.base_mass * 1.0000001, p.adaptive_merge_speed,
-                               p.adaptive_merge_room * p.radius, self.partner)  # fmt: skip
+                               p.adaptive_merge_room * p.radius if p.adaptive_merge_room > 0 else np.inf,
+                               self.partner)  # fmt: skip
         self.n_merges = 0
         if pairs:
             # the merged row's frame-start support ball grows to hold its partner's

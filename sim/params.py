@@ -119,9 +119,9 @@ class SimParams:
     """Only particles slower than this, pairs whose velocities differ less, merge [m/s]."""
     adaptive_bucket_reach: float = _f(3.0, 0.0, 100.0)
     """Particles within this many base radii of the bucket are boundary (dimensionless)."""
-    adaptive_merge_room: float = _f(1e3, 0.0, 1e3)
-    """A pair merges only if the merged sphere overlaps every other neighbour of the pair by
-    at most this many base radii (large: no limit)."""
+    adaptive_merge_room: float = _f(0.0, 0.0, 1e3)
+    """If positive, a pair merges only if the merged sphere overlaps every other neighbour of
+    the pair by at most this many base radii (0: no limit)."""
     adaptive_cooldown: float = _f(0.3, 0.0, 100.0)
     """Time a merged or split particle must wait before it changes again [s]."""
     adaptive_settle_time: float = _f(0.25, 0.0, 100.0)

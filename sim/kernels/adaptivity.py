@@ -171,7 +171,8 @@ def pair_for_merge(x, v, mass, radius, n, status, nbr, count, max_mass, rel_spee
     Particles are visited in index order; each takes its nearest still-free mergeable
     neighbour whose combined mass stays within ``max_mass``, whose velocity differs by less
     than ``rel_speed``, and for which the merged sphere (radius cbrt(r_i^3 + r_j^3) at the
-    centre of mass) overlaps no other neighbour of the pair by more than ``room`` [m].
+    centre of mass) overlaps no other neighbour of the pair by more than ``room`` [m] (``inf``:
+    not checked).
     ``partner`` (>= n,) int64 gets the partner index or -1; the lower index of a pair keeps
     the merged particle.
     """
@@ -196,7 +197,7 @@ def pair_for_merge(x, v, mass, radius, n, status, nbr, count, max_mass, rel_spee
             if dvx * dvx + dvy * dvy + dvz * dvz >= rel_speed * rel_speed:
                 continue
             d2 = (x[i, 0] - x[j, 0]) ** 2 + (x[i, 1] - x[j, 1]) ** 2 + (x[i, 2] - x[j, 2]) ** 2
-            if d2 < best_d2 and _merge_overlap(x, mass, radius, nbr, count, i, j) <= room:
+            if d2 < best_d2 and (room == math.inf or _merge_overlap(x, mass, radius, nbr, count, i, j) <= room):
                 best_d2 = d2
                 best = j
         if best >= 0:

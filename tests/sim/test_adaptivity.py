@@ -93,3 +93,16 @@ def test_adaptive_params_are_validated():
         sim.SimParams(adaptive_merge_offset=0.9, adaptive_split_offset=0.5)
     with pytest.raises(TypeError, match="adaptive"):
         sim.SimParams(adaptive=1)
+
+
+def test_merge_room_limit_keeps_crowded_pairs_apart():
+    """With a tight room limit almost no pair of the dense pack may merge; without one many do."""
+    merges = {}
+    for room in (0.0, 0.05):
+        s = sim.scenes.build("piling", adaptive=True, scale=0.2, hr_per_lr=0, adaptive_merge_room=room)
+        total = 0
+        for _ in range(90):
+            s.step(1)
+            total += s.adaptivity.n_merges
+        merges[room] = total
+    assert merges[0.0] > 10 * max(merges[0.05], 1)
