@@ -89,12 +89,9 @@ def _gather_candidates(ci, cj, ck, origin, h, dims, reach, start, lr_p, lr_v, lr
     ``lr_inv_r2`` are the LR data in grid order. ``buf`` (7, >= n) receives x, y, z, vx, vy,
     vz and 1 / r^2; ``idx`` (>= n,) the sorted index.
     """
-    box_lo0 = -math.inf if ci == 0 else origin[0] + ci * h
-    box_hi0 = math.inf if ci == dims[0] - 1 else origin[0] + (ci + 1) * h
-    box_lo1 = -math.inf if cj == 0 else origin[1] + cj * h
-    box_hi1 = math.inf if cj == dims[1] - 1 else origin[1] + (cj + 1) * h
-    box_lo2 = -math.inf if ck == 0 else origin[2] + ck * h
-    box_hi2 = math.inf if ck == dims[2] - 1 else origin[2] + (ck + 1) * h
+    box_lo0, box_hi0 = _slab(origin[0], h, ci, dims[0])
+    box_lo1, box_hi1 = _slab(origin[1], h, cj, dims[1])
+    box_lo2, box_hi2 = _slab(origin[2], h, ck, dims[2])
     nc = 0
     for a in range(max(ci - reach, 0), min(ci + reach + 1, dims[0])):
         for b in range(max(cj - reach, 0), min(cj + reach + 1, dims[1])):
@@ -392,10 +389,20 @@ def _cell_span(p, reach, origin, inv_h, dim):
 
 
 @njit(inline="always")
-def _gap_to_cell(p, origin, h, c, dim):
-    """Distance [m] from coordinate ``p`` to grid slab ``c`` of ``dim`` (border slabs are unbounded)."""
+def _slab(origin, h, c, dim):
+    """Bounds [m] of grid slab ``c`` of ``dim`` along one axis.
+
+    The border slabs are unbounded outward, since points beyond the grid are clamped into them.
+    """
     lo = -math.inf if c == 0 else origin + c * h
     hi = math.inf if c == dim - 1 else origin + (c + 1) * h
+    return lo, hi
+
+
+@njit(inline="always")
+def _gap_to_cell(p, origin, h, c, dim):
+    """Distance [m] from coordinate ``p`` to grid slab ``c`` of ``dim`` (see :func:`_slab`)."""
+    lo, hi = _slab(origin, h, c, dim)
     return max(lo - p, 0.0, p - hi)
 
 
