@@ -134,7 +134,7 @@ def test_skipping_resting_grains_changes_nothing(name, adaptive):
 
 
 def test_settled_pile_heightmap_matches_the_lr_surface_and_grains_do_not_drift():
-    """Piling (scale 0.2), 5 s: HR map within half a base radius RMS of the LR surface, no drift."""
+    """Piling (scale 0.2), 5 s: HR map within half a base radius RMS of the LR surface and finer, no drift."""
     s = sim.scenes.build("piling", scale=0.2)
 
     def nn_median(x):
@@ -158,6 +158,26 @@ def test_settled_pile_heightmap_matches_the_lr_surface_and_grains_do_not_drift()
     lr_map = s.surface_heights(bounds, (cells, cells))
     covered = lr_map > 1e-3
     assert np.sqrt(np.mean((hr_map - lr_map)[covered] ** 2)) <= 0.5 * s.params.radius
+    # finer detail: at cells of a quarter base radius (a third of a grain diameter) the HR map
+    # resolves at least 1.5 times as many surface bumps (local height maxima) as the LR spheres
+    fine = int(2 * ext / (0.25 * s.params.radius))
+    hr_fine = s.heightmap(bounds, (fine, fine)).astype(np.float64)
+    lr_fine = s.surface_heights(bounds, (fine, fine))
+    on_pile = lr_fine > 2 * s.params.radius
+    assert on_pile.sum() > 1000
+    assert _local_maxima(hr_fine, on_pile) >= 1.5 * _local_maxima(lr_fine, on_pile)
+
+
+def _local_maxima(height, mask):
+    """Cells of ``mask`` strictly higher than their 8 neighbours (plateaus do not count)."""
+    pad = np.pad(height, 1, mode="edge")
+    n0, n1 = height.shape
+    higher = np.ones(height.shape, dtype=bool)
+    for a in range(3):
+        for b in range(3):
+            if a != 1 or b != 1:
+                higher &= height > pad[a : a + n0, b : b + n1]
+    return int(np.sum(higher & mask))
 
 
 def test_field_change_marking_covers_old_and_new_support_and_nothing_far():
