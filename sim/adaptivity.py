@@ -2,14 +2,14 @@
 
 Once per frame :meth:`Adaptivity.apply` classifies the LR particles, splits boundary particles
 heavier than the base mass (paper Eq. 2) and merges pairs of slow, co-moving interior particles
-(paper Eq. 1). Merges and splits create overlaps. The solver must not push them apart the usual
-way, which would turn each overlap into velocity and inject kinetic energy. So for contacts of a
-particle that changed recently (within ``SimParams.adaptive_settle_time``) the main solve only
-forbids the overlap to grow beyond what it was at the start of the substep, and the
-pre-stabilization pass (contacts solved at the start positions, moving start and predicted
-positions together) removes it without creating any velocity: the paper's "subtract the
-velocity along the direction the overlap is resolved in", done exactly. Everything happens
-inside the fixed capacity of the particle state.
+(paper Eq. 1). A merged particle or a pair of children does not fit the place of the particles
+it replaces: it overlaps some neighbours and leaves a gap under others. Resolving that the
+usual way would push the neighbours out with velocity (kinetic energy injected), and even done
+without velocity (the paper's one energy-neutral iteration) it shoves the packing around, which
+makes a pile slump. So every contact a change touches is held at its distance
+(``sim.kernels.held``): nothing moves when particles merge or split, and a held overlap only
+opens as the packing moves on by itself. Everything happens inside the fixed capacity of the
+particle state.
 """
 
 from __future__ import annotations
@@ -17,9 +17,10 @@ from __future__ import annotations
 import numpy as np
 
 from sim.errors import SimulationError
-from sim.kernels.adaptivity import classify, compact, merge_pairs, pair_for_merge, split_particles
+from sim.kernels.adaptivity import BOUNDARY, classify, compact, merge_pairs, pair_for_merge, split_particles
+from sim.kernels.held import tighten_held, update_held
 from sim.neighbors import NeighborGrid
-from sim.state import FIELD_SUPPORT, FLAG_MOVED
+from sim.state import FIELD_SUPPORT, FLAG_MOVED, HELD_SLOTS
 
 
 class Adaptivity:
@@ -27,6 +28,8 @@ class Adaptivity:
 
     Attributes:
         n_merges: merges in the last pass. n_splits: splits in the last pass.
+        n_unheld: contacts of the last pass's changes that found no free held-contact slot (they
+            are solved as ordinary contacts).
         status: classification of the last pass per LR row (see ``sim.kernels.adaptivity``).
     """
 
@@ -40,9 +43,14 @@ class Adaptivity:
         self.partner = np.zeros(cap, dtype=np.int64)
         self.removed = np.zeros(cap, dtype=np.int64)
         self.directions = np.zeros((cap, 3))
-
+        self.dead = np.zeros(cap, dtype=np.bool_)
+        self.second_child = np.full(cap, -1, dtype=np.int64)
+        width = 2 * (p.max_neighbors + HELD_SLOTS) * 2
+        self.cand = np.zeros(width, dtype=np.int64)
+        self.touched = np.zeros(width, dtype=np.bool_)
         self.n_merges = 0
         self.n_splits = 0
+        self.n_unheld = 0
 
     def apply(self) -> None:
         """One adaptivity pass over the live LR particles (call between frames)."""
@@ -51,6 +59,8 @@ class Adaptivity:
         st = s.state
         n = st.n
         np.subtract(st.cooldown[:n], p.frame_dt, out=st.cooldown[:n])
+        held = (st.held_count, st.held_row, st.held_dist)
+        update_held(st.x, st.radius, n, *held)
         g = self.grid
         g.sort(st.x, n)
         b = s.bucket
@@ -60,17 +70,22 @@ class Adaptivity:
                  p.adaptive_merge_offset, p.adaptive_planar_ratio, p.adaptive_merge_speed, has_bucket,
                  s._bucket_boxes, b.rotation if has_bucket else s._eye, b.position if has_bucket else s._zero3,
                  p.adaptive_bucket_reach * p.radius, self.status)  # fmt: skip
+        nbr = (s.grid.nbr, s.grid.count)
+        scratch = (self.dead, self.second_child, self.cand, self.touched)
+        self.dead[: st.capacity] = False
+        self.second_child[: st.capacity] = -1
+        self.n_unheld = 0
         # split first: children are appended, so the neighbour lists of the old rows stay valid
-        heavy = (self.status[:n] == 0) & (st.mass[:n] > p.base_mass * 1.0000001) & (st.cooldown[:n] <= 0)
+        heavy = (self.status[:n] == BOUNDARY) & (st.mass[:n] > p.base_mass * 1.0000001) & (st.cooldown[:n] <= 0)
         k = int(heavy.sum())
         self.n_splits = 0
         if k:
             u = s.rng.standard_normal((k, 3))
             u /= np.linalg.norm(u, axis=1, keepdims=True)
             self.directions[:n][heavy] = u
-            new_n = split_particles(st.x, st.v, st.v_held, st.mass, st.inv_mass, st.radius, st.level, st.cooldown,
-                                    st.flags, n, self.status, p.base_mass, self.directions, p.adaptive_cooldown,
-                                    st.capacity)  # fmt: skip
+            new_n, lost = split_particles(st.x, st.v, st.v_held, st.mass, st.inv_mass, st.radius, st.level,
+                                          st.cooldown, st.flags, n, self.status, p.base_mass, self.directions,
+                                          p.adaptive_cooldown, st.capacity, *nbr, *held, *scratch)  # fmt: skip
             if new_n < 0:
                 raise SimulationError(
                     f"splitting {k} particles would exceed the LR capacity {st.capacity} ({n} live)"
@@ -80,8 +95,9 @@ class Adaptivity:
             st.x_frame[n:new_n] = st.x_frame[:n][heavy]
             st.r_frame[n:new_n] = st.r_frame[:n][heavy]
             self.n_splits = new_n - n
+            self.n_unheld += lost
             st.n = n = new_n
-        pairs = pair_for_merge(st.x, st.v, st.mass, st.radius, n, self.status, s.grid.nbr, s.grid.count,
+        pairs = pair_for_merge(st.x, st.v, st.mass, st.radius, n, self.status, *nbr,
                                p.adaptive_max_mass * p.base_mass * 1.0000001, p.adaptive_merge_speed,
                                p.adaptive_merge_room * p.radius if p.adaptive_merge_room > 0 else np.inf,
                                self.partner)  # fmt: skip
@@ -92,17 +108,20 @@ class Adaptivity:
             second = self.partner[first]
             gap = np.linalg.norm(st.x_frame[first] - st.x_frame[second], axis=1)
             st.r_frame[first] = np.maximum(st.r_frame[first], st.r_frame[second] + gap / FIELD_SUPPORT)
-            k = merge_pairs(st.x, st.v, st.v_held, st.mass, st.inv_mass, st.radius, st.level, st.cooldown, st.flags,
-                            n, self.partner, p.base_mass, p.adaptive_cooldown, self.removed)  # fmt: skip
+            k, lost = merge_pairs(st.x, st.v, st.v_held, st.mass, st.inv_mass, st.radius, st.level, st.cooldown, n,
+                                  self.partner, p.base_mass, p.adaptive_cooldown, *nbr, *held, *scratch,
+                                  self.removed)  # fmt: skip
             st.n = n = compact((st.x, st.v, st.v_held, st.x_frame), (st.mass, st.inv_mass, st.radius, st.cooldown,
-                               st.r_frame), st.flags, st.level, n, self.removed, k)  # fmt: skip
+                               st.r_frame), st.flags, st.level, *held, n, self.removed, k)  # fmt: skip
             self.n_merges = k
+            self.n_unheld += lost
         if self.n_merges or self.n_splits:
             s.invalidate_neighbors()
             before = st.x[:n].copy()
             s.project_positions()  # a grown or moved particle must not reach into a collider
+            pushed = np.any(st.x[:n] != before, axis=1)
+            tighten_held(st.x, n, pushed, *held)
             # grains near new or moved particles must be updated (the frame-start balls cover the
             # places of the removed partners and split parents)
-            changed = (st.cooldown[:n] == p.adaptive_cooldown) | np.any(st.x[:n] != before, axis=1)
+            changed = (st.cooldown[:n] == p.adaptive_cooldown) | pushed
             st.flags[:n][changed] |= FLAG_MOVED
-

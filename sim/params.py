@@ -124,9 +124,6 @@ class SimParams:
     the pair by at most this many base radii (0: no limit)."""
     adaptive_cooldown: float = _f(0.3, 0.0, 100.0)
     """Time a merged or split particle must wait before it changes again [s]."""
-    adaptive_settle_time: float = _f(0.25, 0.0, 100.0)
-    """For this long after a merge or split, overlaps of the particle are removed without
-    creating velocity [s] (at most ``adaptive_cooldown``)."""
 
     # --- high-resolution grains --------------------------------------------------------------
     hr_per_lr: int = _i(20, 0, 64)
@@ -136,11 +133,6 @@ class SimParams:
         validate_fields(self)
         if not isinstance(self.adaptive, bool):
             raise TypeError(f"SimParams.adaptive must be a bool, got {self.adaptive!r}")
-        if self.adaptive_settle_time > self.adaptive_cooldown:
-            raise ValueError(
-                f"SimParams.adaptive_settle_time = {self.adaptive_settle_time!r} is out of range; "
-                f"allowed [0, adaptive_cooldown = {self.adaptive_cooldown!r}]"
-            )
         if self.adaptive_merge_offset > self.adaptive_split_offset:
             raise ValueError(
                 f"SimParams.adaptive_merge_offset = {self.adaptive_merge_offset!r} is out of range; "

@@ -11,6 +11,7 @@ import numpy as np
 from sim.adaptivity import Adaptivity
 from sim.bucket import Bucket
 from sim.errors import SimulationError
+from sim.kernels.held import permute_held
 from sim.kernels.neighbors import permute_particles
 from sim.kernels.pbd import (
     all_finite,
@@ -24,7 +25,7 @@ from sim.kernels.pbd import (
 from sim.kernels.upsample import sphere_cap_heights
 from sim.neighbors import NeighborGrid
 from sim.params import SimParams
-from sim.state import FLAG_MOVED, LRView, ParticleState
+from sim.state import FLAG_MOVED, HELD_SLOTS, LRView, ParticleState
 from sim.upsample import HRParticles, _check_map_args
 
 #: Phase names of :attr:`Simulator.timings_ms`, as in the paper's Table 1.
@@ -96,6 +97,11 @@ class Simulator:
         k = params.max_neighbors
         self._pair_n = np.zeros((capacity, k))
         self._pair_t = np.zeros((capacity, k))
+        self._held_n = np.zeros((capacity, HELD_SLOTS))
+        self._held_t = np.zeros((capacity, HELD_SLOTS))
+        self._held_count_tmp = np.zeros(capacity, dtype=np.int64)
+        self._held_row_tmp = np.zeros((capacity, HELD_SLOTS), dtype=np.int64)
+        self._held_dist_tmp = np.zeros((capacity, HELD_SLOTS))
         self._wall_n = np.zeros((capacity, 7))
         self._wall_t = np.zeros((capacity, 7))
         self._x_build = np.zeros((capacity, 3))
@@ -201,28 +207,21 @@ class Simulator:
             self._rebuild_neighbors(s.x_pred)
         t_ns = time.perf_counter() - t0
         g = self.grid
-        common = (s.radius, s.inv_mass, g.nbr, g.count, s.cooldown)
-        # contacts of recently merged or split particles may keep their start overlap in the main
-        # solve; pre-stabilization removes it without velocity (see sim.adaptivity)
-        adaptive = self.adaptivity is not None
-        recent = p.adaptive_cooldown - p.adaptive_settle_time if adaptive else np.inf
+        common = (s.radius, s.inv_mass, g.nbr, g.count, s.held_count, s.held_row, s.held_dist)
         colliders = (self.domain_lo, self.domain_hi, p.boundary_friction_static, p.boundary_friction_kinetic,
                      self.obstacles, has_bucket, self._bucket_boxes)  # fmt: skip
-        acc = (self._pair_n, self._pair_t)
+        acc = (self._pair_n, self._pair_t, self._held_n, self._held_t)
         wall_acc = (self._wall_n, self._wall_t)
         # pre-stabilization: contacts evaluated at the start positions; both start and predicted
-        # positions move. In adaptive mode one more pass covers only the recently changed particles.
-        passes = [-np.inf] * p.stabilization_iterations + ([recent] if adaptive else [])
-        for only_after in passes:
-            jacobi_pass(s.x_prev, s.x_prev, n, *common, np.inf, only_after, False, 0.0, 0.0, 1.0, False, *acc,
-                        *colliders, rot0, tr0, self._eye, self._zero3, 0.0, 0.0, *wall_acc, True, s.x_pred,
-                        s.correction)  # fmt: skip
+        # positions move, so overlaps vanish without velocity
+        for _ in range(p.stabilization_iterations):
+            jacobi_pass(s.x_prev, s.x_prev, n, *common, False, 0.0, 0.0, 1.0, False, *acc, *colliders, rot0, tr0,
+                        self._eye, self._zero3, 0.0, 0.0, *wall_acc, True, s.x_pred, s.correction)  # fmt: skip
             s.x_prev, s.correction = s.correction, s.x_prev
         for it in range(p.iterations):
-            jacobi_pass(s.x_pred, s.x_prev, n, *common, recent, -np.inf, True, p.friction_static, p.friction_kinetic,
-                        p.relaxation, it == 0, *acc, *colliders, rot1, tr1, mrot, mtr,
-                        p.bucket_friction_static, p.bucket_friction_kinetic, *wall_acc, False, s.x_pred,
-                        s.correction)  # fmt: skip
+            jacobi_pass(s.x_pred, s.x_prev, n, *common, True, p.friction_static, p.friction_kinetic, p.relaxation,
+                        it == 0, *acc, *colliders, rot1, tr1, mrot, mtr, p.bucket_friction_static,
+                        p.bucket_friction_kinetic, *wall_acc, False, s.x_pred, s.correction)  # fmt: skip
             s.x_pred, s.correction = s.correction, s.x_pred
         update_velocities(s.x_pred, s.x_prev, n, dt, p.max_speed, p.sleep_speed, self._wall_n[:, 6], s.v,
                           s.v_held, s.x, s.flags, FLAG_MOVED, s.radius, self.domain_lo, self.domain_hi,
@@ -242,6 +241,8 @@ class Simulator:
         permute_particles(self.grid.order, n, s.correction, self._tmp1, s.x, s.x_prev, s.x_pred, s.v,
                           s.v_held, s.mass, s.inv_mass, s.radius, s.flags, s.level, s.cooldown, s.x_frame,
                           s.r_frame)  # fmt: skip
+        permute_held(self.grid.order, n, self._tmp1, s.held_count, s.held_row, s.held_dist, self._held_count_tmp,
+                     self._held_row_tmp, self._held_dist_tmp)  # fmt: skip
         self.grid.build(positions, s.radius, n, self.margin, sorted_=True)
         self._x_build[:n] = positions[:n]
         self._grid_dirty = False

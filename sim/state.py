@@ -11,6 +11,9 @@ FLAG_MOVED = np.int32(4)
 #: Support radius of an LR particle's velocity field for the HR grains, in its radii.
 FIELD_SUPPORT = 3.0
 
+#: Held contacts per particle (see ``sim.kernels.held``).
+HELD_SLOTS = 24
+
 
 class ParticleState:
     """LR particle arrays of a fixed ``capacity``; the live particles are the first :attr:`n` rows.
@@ -32,6 +35,9 @@ class ParticleState:
         level: resolution level (0 base, 1 merged once, ...), shape (capacity,), int8.
         cooldown: time left before the particle may merge or split again [s], shape (capacity,),
             float64.
+        held_count: number of held contacts, shape (capacity,), int64 (see ``sim.kernels.held``).
+        held_row: their partner rows, shape (capacity, HELD_SLOTS), int64.
+        held_dist: their rest distances [m], shape (capacity, HELD_SLOTS), float64.
         x_frame: positions at the start of the current frame [m], shape (capacity, 3), float64.
         r_frame: radii at the start of the current frame [m], shape (capacity,), float64. Together
             with ``x_frame``, the ball of radius ``FIELD_SUPPORT * r_frame`` around x_frame holds
@@ -41,7 +47,8 @@ class ParticleState:
             the solver swaps it with ``x_prev`` / ``x_pred``, so hold no references to those.
     """
 
-    FIELDS = ("x", "x_prev", "x_pred", "v", "v_held", "mass", "inv_mass", "radius", "flags", "level", "cooldown")
+    FIELDS = ("x", "x_prev", "x_pred", "v", "v_held", "mass", "inv_mass", "radius", "flags", "level", "cooldown",
+              "held_count", "held_row", "held_dist")
 
     def __init__(self, capacity: int) -> None:
         if isinstance(capacity, bool) or not isinstance(capacity, (int, np.integer)) or capacity < 1:
@@ -60,6 +67,9 @@ class ParticleState:
         self.flags = np.zeros(capacity, dtype=np.int32)
         self.level = np.zeros(capacity, dtype=np.int8)
         self.cooldown = np.zeros(capacity)
+        self.held_count = np.zeros(capacity, dtype=np.int64)
+        self.held_row = np.zeros((capacity, HELD_SLOTS), dtype=np.int64)
+        self.held_dist = np.zeros((capacity, HELD_SLOTS))
         self.x_frame = np.zeros((capacity, 3))
         self.r_frame = np.zeros(capacity)
         self.correction = np.zeros((capacity, 3))
@@ -105,6 +115,7 @@ class ParticleState:
         self.flags[s] = 0
         self.level[s] = 0
         self.cooldown[s] = 0.0
+        self.held_count[s] = 0
         self.n += k
 
     def snapshot(self) -> dict[str, np.ndarray]:
@@ -134,6 +145,10 @@ class ParticleState:
             if src.dtype.kind == "f" and not np.all(np.isfinite(src)):
                 raise ValueError(f"restore(): field {name!r} contains non-finite values")
             checked[name] = src
+        count, rows = checked["held_count"], checked["held_row"]
+        used = np.arange(HELD_SLOTS)[None, :] < count[:, None]
+        if np.any((count < 0) | (count > HELD_SLOTS)) or np.any(used & ((rows < 0) | (rows >= n))):
+            raise ValueError(f"restore(): held contacts must name rows below n = {n}, at most {HELD_SLOTS} each")
         for name, src in checked.items():
             getattr(self, name)[:n] = src
         self.n = n

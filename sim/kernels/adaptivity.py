@@ -7,6 +7,7 @@ from numba import prange
 
 from sim._jit import njit, pnjit
 from sim.kernels.geometry import rigid_sdf
+from sim.kernels.held import TOUCH_TOLERANCE, distance, forget_held, held_slot, hold, rest_distance
 from sim.kernels.neighbors import cell_coords
 
 #: Classification results (:func:`classify`).
@@ -208,19 +209,84 @@ def pair_for_merge(x, v, mass, radius, n, status, nbr, count, max_mass, rel_spee
 
 
 @njit()
-def merge_pairs(x, v, v_held, mass, inv_mass, radius, level, cooldown, flags, n, partner, base_mass,
-                cooldown_time, removed):  # fmt: skip
-    """Merge each pair (paper Eq. 1) into its lower index; returns the count of removed rows.
+def _gather_touching(i, j, x, radius, nbr, nbr_count, held_count, held_row, held_dist, dead, second_child, cand,
+                     touched):  # fmt: skip
+    """Neighbours of ``i`` (and ``j`` if >= 0), before they change: returns their count.
+
+    ``cand`` gets each distinct live neighbour row once (list and held neighbours, and the
+    appended children of neighbours split in this pass), ``touched`` whether it touches ``i``
+    or ``j`` now (centre distance below its rest distance times 1 + TOUCH_TOLERANCE).
+    """
+    m = 0
+    cap = nbr.shape[1]
+    for side in range(2):
+        p = i if side == 0 else j
+        if p < 0:
+            continue
+        total = min(nbr_count[p], cap) + held_count[p]
+        for a in range(total):
+            k0 = nbr[p, a] if a < min(nbr_count[p], cap) else held_row[p, a - min(nbr_count[p], cap)]
+            for extra in range(2):
+                k = k0 if extra == 0 else second_child[k0]
+                if k < 0 or k == i or k == j or dead[k]:
+                    continue
+                seen = False
+                for t in range(m):
+                    if cand[t] == k:
+                        seen = True
+                        break
+                if seen or m >= cand.shape[0]:
+                    continue
+                hit = False
+                for q in (i, j):
+                    if q >= 0 and not hit:
+                        hit = distance(x, q, k) < rest_distance(q, k, radius, held_count, held_row,
+                                                                held_dist) * (1.0 + TOUCH_TOLERANCE)  # fmt: skip
+                cand[m] = k
+                touched[m] = hit
+                m += 1
+    return m
+
+
+@njit()
+def _hold_around(c, x, radius, m, cand, touched, held_count, held_row, held_dist):
+    """Hold every contact of the new particle ``c`` that overlaps or that touched the old one.
+
+    Returns the number of contacts that found no free slot (they are solved as ordinary ones).
+    """
+    lost = 0
+    for t in range(m):
+        k = cand[t]
+        d = distance(x, c, k)
+        if d < radius[c] + radius[k] or touched[t]:
+            if not hold(c, k, d, held_count, held_row, held_dist):
+                lost += 1
+    return lost
+
+
+@njit()
+def merge_pairs(x, v, v_held, mass, inv_mass, radius, level, cooldown, n, partner, base_mass, cooldown_time,
+                nbr, nbr_count, held_count, held_row, held_dist, dead, second_child, cand, touched,
+                removed):  # fmt: skip
+    """Merge each pair (paper Eq. 1) into its lower index; returns (removed rows, unheld contacts).
 
     m = m1 + m2; v = (m1 v1 + m2 v2) / m (also for the held-back velocity); r = cbrt(r1^3 + r2^3);
-    x = centre of mass. The higher index is listed in ``removed`` (ascending) for compaction;
-    the merged particle's cool-down restarts.
+    x = centre of mass. Every contact of the merged particle that overlaps, or whose neighbour
+    touched one of the pair, is held at its distance (``sim.kernels.held``), so nothing around
+    it moves. The higher index is marked ``dead`` and listed in ``removed`` (ascending) for
+    compaction; the merged particle's cool-down restarts. ``second_child`` (>= n,) int64 is -1
+    here (no splits yet); ``cand`` / ``touched`` are scratch.
     """
     k = 0
+    lost = 0
     for i in range(n):
         j = partner[i]
         if j < 0 or j < i:
             continue
+        m_near = _gather_touching(i, j, x, radius, nbr, nbr_count, held_count, held_row, held_dist, dead,
+                                  second_child, cand, touched)  # fmt: skip
+        forget_held(i, held_count, held_row, held_dist)
+        forget_held(j, held_count, held_row, held_dist)
         m1 = mass[i]
         m2 = mass[j]
         m = m1 + m2
@@ -233,17 +299,20 @@ def merge_pairs(x, v, v_held, mass, inv_mass, radius, level, cooldown, flags, n,
         radius[i] = (radius[i] ** 3 + radius[j] ** 3) ** (1.0 / 3.0)
         level[i] = np.int8(round(math.log2(m / base_mass)))
         cooldown[i] = cooldown_time
+        dead[j] = True
+        lost += _hold_around(i, x, radius, m_near, cand, touched, held_count, held_row, held_dist)
         removed[k] = j
         k += 1
     removed[:k].sort()
-    return k
+    return k, lost
 
 
 @njit()
-def compact(arrays3, arrays1, flags, level, n, removed, k):
+def compact(arrays3, arrays1, flags, level, held_count, held_row, held_dist, n, removed, k):
     """Remove rows ``removed[:k]`` (ascending) by moving the last live rows in; returns the new n.
 
     ``arrays3`` is a tuple of (capacity, 3) arrays, ``arrays1`` of (capacity,) float arrays.
+    Removed rows must hold no contacts; a moved row's held partners learn its new row.
     """
     for t in range(k - 1, -1, -1):
         r = removed[t]
@@ -256,30 +325,46 @@ def compact(arrays3, arrays1, flags, level, n, removed, k):
                 arr1[r] = arr1[last]
             flags[r] = flags[last]
             level[r] = level[last]
+            held_count[r] = held_count[last]
+            for s in range(held_count[last]):
+                q = held_row[last, s]
+                held_row[r, s] = q
+                held_dist[r, s] = held_dist[last, s]
+                held_row[q, held_slot(q, last, held_count, held_row)] = r
+            held_count[last] = 0
         n -= 1
     return n
 
 
 @njit()
 def split_particles(x, v, v_held, mass, inv_mass, radius, level, cooldown, flags, n, status, base_mass,
-                    directions, cooldown_time, capacity):  # fmt: skip
+                    directions, cooldown_time, capacity, nbr, nbr_count, held_count, held_row, held_dist, dead,
+                    second_child, cand, touched):  # fmt: skip
     """Split every boundary particle heavier than the base mass in two (paper Eq. 2).
 
     Children get m / 2, radius r / cbrt(2) and the parent's velocity (momentum and kinetic
     energy conserved), placed at x +- r_c u along the unit vector ``directions[i]`` drawn by
-    the caller. The second child is appended; both restart their cool-down. Returns the new
-    live count, or -1 (nothing written) if the children would not fit in ``capacity``.
+    the caller. The second child is appended (``second_child[i]`` names it); both restart their
+    cool-down. Each child holds every contact that overlaps or whose neighbour touched the
+    parent (``sim.kernels.held``). Rows marked ``dead`` are skipped as neighbours.
+
+    Returns (new live count, unheld contacts), or (-1, 0) with nothing written if the children
+    would not fit in ``capacity``.
     """
     need = 0
     for i in range(n):
-        if status[i] == BOUNDARY and mass[i] > base_mass * 1.0000001 and cooldown[i] <= 0.0:
+        if status[i] == BOUNDARY and mass[i] > base_mass * 1.0000001 and cooldown[i] <= 0.0 and not dead[i]:
             need += 1
     if n + need > capacity:
-        return -1
+        return -1, 0
     m_new = n
+    lost = 0
     for i in range(n):
-        if not (status[i] == BOUNDARY and mass[i] > base_mass * 1.0000001 and cooldown[i] <= 0.0):
+        if not (status[i] == BOUNDARY and mass[i] > base_mass * 1.0000001 and cooldown[i] <= 0.0 and not dead[i]):
             continue
+        m_near = _gather_touching(i, -1, x, radius, nbr, nbr_count, held_count, held_row, held_dist, dead,
+                                  second_child, cand, touched)  # fmt: skip
+        forget_held(i, held_count, held_row, held_dist)
         half = 0.5 * mass[i]
         rc = radius[i] / 2.0 ** (1.0 / 3.0)
         c = m_new
@@ -296,5 +381,11 @@ def split_particles(x, v, v_held, mass, inv_mass, radius, level, cooldown, flags
             level[idx] = np.int8(max(round(math.log2(half / base_mass)), 0))
             cooldown[idx] = cooldown_time
             flags[idx] = flags[i]
+        held_count[c] = 0
+        dead[c] = False
+        second_child[c] = -1
+        second_child[i] = c
+        lost += _hold_around(i, x, radius, m_near, cand, touched, held_count, held_row, held_dist)
+        lost += _hold_around(c, x, radius, m_near, cand, touched, held_count, held_row, held_dist)
         m_new += 1
-    return m_new
+    return m_new, lost

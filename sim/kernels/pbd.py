@@ -12,6 +12,7 @@ from numba import prange
 
 from sim._jit import njit, pnjit
 from sim.kernels.geometry import boxes_sdf, rigid_sdf
+from sim.kernels.held import held_slot
 
 
 @pnjit()
@@ -64,16 +65,58 @@ def _friction(sx, sy, sz, nx, ny, nz, normal_sum, friction_sum, mu_s, mu_k):
 
 
 @njit(inline="always")
-def _particle_correction(i, pos, ref, radius, inv_mass, nbr, count, cooldown, recent, only_after, friction, mu_s,
-                         mu_k, omega, first, pair_n, pair_t):  # fmt: skip
+def _contact(i, j, rest, px, py, pz, pos, ref, six, siy, siz, share, friction, mu_s, mu_k, normal_sum,
+             friction_sum):  # fmt: skip
+    """One particle contact of ``i`` with ``j`` at rest distance ``rest`` [m].
+
+    Returns (active, cx, cy, cz, depth, applied): the correction before averaging, the normal
+    depth and the friction length to add to the contact's accumulators.
+    """
+    dx = px - pos[j, 0]
+    dy = py - pos[j, 1]
+    dz = pz - pos[j, 2]
+    d2 = dx * dx + dy * dy + dz * dz
+    if d2 >= rest * rest:
+        return False, 0.0, 0.0, 0.0, 0.0, 0.0
+    if d2 > 0.0:
+        dist = math.sqrt(d2)
+        nx = dx / dist
+        ny = dy / dist
+        nz = dz / dist
+    else:  # coincident centres: separate along z, the lower index going down
+        dist = 0.0
+        nx = 0.0
+        ny = 0.0
+        nz = 1.0 if i > j else -1.0
+    depth = rest - dist
+    cx = share * depth * nx
+    cy = share * depth * ny
+    cz = share * depth * nz
+    applied = 0.0
+    if friction:
+        fx, fy, fz, applied = _friction(
+            six - (pos[j, 0] - ref[j, 0]),
+            siy - (pos[j, 1] - ref[j, 1]),
+            siz - (pos[j, 2] - ref[j, 2]),
+            nx, ny, nz, normal_sum + depth, friction_sum, mu_s, mu_k,
+        )  # fmt: skip
+        cx += share * fx
+        cy += share * fy
+        cz += share * fz
+    return True, cx, cy, cz, depth, applied
+
+
+@njit(inline="always")
+def _particle_correction(i, pos, ref, radius, inv_mass, nbr, count, held_count, held_row, held_dist, friction,
+                         mu_s, mu_k, omega, first, pair_n, pair_t, held_n, held_t):  # fmt: skip
     """Averaged, relaxed correction of particle ``i`` from its particle contacts (Jacobi).
 
     Constraints are evaluated at ``pos``; friction slips are measured from ``ref``. A contact
     counts once in the average, normal and friction together. ``pair_n`` / ``pair_t`` hold, per
-    neighbour-list slot, the normal correction and the friction applied so far this substep.
-    A contact with a particle whose ``cooldown`` exceeds ``recent`` (it was just merged or split)
-    targets ``min(r_i + r_j, start distance)``: its start overlap may stay, it may not grow.
-    Only contacts with a particle whose ``cooldown`` exceeds ``only_after`` count (``-inf``: all).
+    neighbour-list slot, the normal correction and the friction applied so far this substep;
+    ``held_n`` / ``held_t`` the same per held-contact slot. An ordinary contact keeps the centres
+    r_i + r_j apart; a held one (``held_*``, see ``sim.kernels.held``) its rest distance, whether
+    or not the pair is in the neighbour list.
     """
     px = pos[i, 0]
     py = pos[i, 1]
@@ -87,55 +130,43 @@ def _particle_correction(i, pos, ref, radius, inv_mass, nbr, count, cooldown, re
     cy = 0.0
     cz = 0.0
     nc = 0
-    soft = recent < math.inf
     k = min(count[i], nbr.shape[1])
     reset = friction and first  # the accumulators start afresh every substep
+    n_held = held_count[i]
     for a in range(k):
         if reset:
             pair_n[i, a] = 0.0
             pair_t[i, a] = 0.0
         j = nbr[i, a]
-        dx = px - pos[j, 0]
-        dy = py - pos[j, 1]
-        dz = pz - pos[j, 2]
-        d2 = dx * dx + dy * dy + dz * dz
-        rr = ri + radius[j]
-        if d2 >= rr * rr or max(cooldown[i], cooldown[j]) <= only_after:
-            continue
-        if soft and (cooldown[i] > recent or cooldown[j] > recent):
-            s2 = (ref[i, 0] - ref[j, 0]) ** 2 + (ref[i, 1] - ref[j, 1]) ** 2 + (ref[i, 2] - ref[j, 2]) ** 2
-            if s2 < rr * rr:
-                rr = math.sqrt(s2)
-                if d2 >= rr * rr:
-                    continue
-        if d2 > 0.0:
-            dist = math.sqrt(d2)
-            nx = dx / dist
-            ny = dy / dist
-            nz = dz / dist
-        else:  # coincident centres: separate along z, the lower index going down
-            dist = 0.0
-            nx = 0.0
-            ny = 0.0
-            nz = 1.0 if i > j else -1.0
-        depth = rr - dist
-        share = wi / (wi + inv_mass[j])
-        cx += share * depth * nx
-        cy += share * depth * ny
-        cz += share * depth * nz
-        if friction:
-            pair_n[i, a] += depth
-            fx, fy, fz, applied = _friction(
-                six - (pos[j, 0] - ref[j, 0]),
-                siy - (pos[j, 1] - ref[j, 1]),
-                siz - (pos[j, 2] - ref[j, 2]),
-                nx, ny, nz, pair_n[i, a], pair_t[i, a], mu_s, mu_k,
-            )  # fmt: skip
-            pair_t[i, a] += applied
-            cx += share * fx
-            cy += share * fy
-            cz += share * fz
-        nc += 1
+        if n_held > 0 and held_slot(i, j, held_count, held_row) >= 0:
+            continue  # solved below with its rest distance
+        active, dx, dy, dz, depth, applied = _contact(i, j, ri + radius[j], px, py, pz, pos, ref, six, siy, siz,
+                                                      wi / (wi + inv_mass[j]), friction, mu_s, mu_k, pair_n[i, a],
+                                                      pair_t[i, a])  # fmt: skip
+        if active:
+            cx += dx
+            cy += dy
+            cz += dz
+            nc += 1
+            if friction:
+                pair_n[i, a] += depth
+                pair_t[i, a] += applied
+    for s in range(n_held):
+        if reset:
+            held_n[i, s] = 0.0
+            held_t[i, s] = 0.0
+        j = held_row[i, s]
+        active, dx, dy, dz, depth, applied = _contact(i, j, held_dist[i, s], px, py, pz, pos, ref, six, siy, siz,
+                                                      wi / (wi + inv_mass[j]), friction, mu_s, mu_k, held_n[i, s],
+                                                      held_t[i, s])  # fmt: skip
+        if active:
+            cx += dx
+            cy += dy
+            cz += dz
+            nc += 1
+            if friction:
+                held_n[i, s] += depth
+                held_t[i, s] += applied
     if nc == 0:
         return 0.0, 0.0, 0.0
     s = omega / nc
@@ -222,9 +253,8 @@ def _collide_point(i, px, py, pz, ri, ref, friction, first,
 
 
 @pnjit()
-def jacobi_pass(src, ref, n, radius, inv_mass, nbr, count, cooldown, recent, only_after, friction, mu_s, mu_k, omega,
-                first,
-                pair_n, pair_t, lo, hi, wall_mu_s, wall_mu_k, obstacles,
+def jacobi_pass(src, ref, n, radius, inv_mass, nbr, count, held_count, held_row, held_dist, friction, mu_s, mu_k,
+                omega, first, pair_n, pair_t, held_n, held_t, lo, hi, wall_mu_s, wall_mu_k, obstacles,
                 has_bucket, bucket_boxes, b_rot, b_trans, m_rot, m_trans, bucket_mu_s, bucket_mu_k,
                 wall_n, wall_t, stabilize, shifted, dst):  # fmt: skip
     """One Jacobi iteration: particle contacts (averaged), then colliders (in full), ``src -> dst``.
@@ -237,12 +267,11 @@ def jacobi_pass(src, ref, n, radius, inv_mass, nbr, count, cooldown, recent, onl
         ref: start-of-substep positions, friction slips are measured from them [m], (>= n, 3).
         n: number of live particles. radius [m], inv_mass [1/kg]: (>= n,).
         nbr, count: neighbour lists from ``build_neighbor_lists``.
-        cooldown [s], recent [s]: see :func:`_particle_correction` (``inf`` disables).
-        only_after [s]: only contacts with a particle whose cooldown exceeds it count (``-inf``:
-            every contact); the colliders always apply.
+        held_count, held_row, held_dist: held contacts (``sim.kernels.held``).
         friction: apply friction (False in pre-stabilization). mu_s, mu_k: particle friction.
         omega: relaxation factor. first: first friction pass of the substep (reset accumulators).
         pair_n, pair_t: per neighbour slot accumulators [m], (>= n, K).
+        held_n, held_t: per held-contact slot accumulators [m], (>= n, HELD_SLOTS).
         lo, hi: container corners [m], (3,); floor z = lo[2], walls at lo/hi in x and y.
         wall_mu_s, wall_mu_k: friction against floor, walls and obstacles.
         obstacles: static axis-aligned boxes (B, 6) = centre, half extents [m].
@@ -256,8 +285,9 @@ def jacobi_pass(src, ref, n, radius, inv_mass, nbr, count, cooldown, recent, onl
         dst: output positions [m], (>= n, 3); must not alias ``src``.
     """
     for i in prange(n):
-        cx, cy, cz = _particle_correction(i, src, ref, radius, inv_mass, nbr, count, cooldown, recent, only_after,
-                                          friction, mu_s, mu_k, omega, first, pair_n, pair_t)  # fmt: skip
+        cx, cy, cz = _particle_correction(i, src, ref, radius, inv_mass, nbr, count, held_count, held_row, held_dist,
+                                          friction, mu_s, mu_k, omega, first, pair_n, pair_t, held_n,
+                                          held_t)  # fmt: skip
         px, py, pz = _collide_point(
             i, src[i, 0] + cx, src[i, 1] + cy, src[i, 2] + cz, radius[i], ref, friction, first,
             lo, hi, wall_mu_s, wall_mu_k, obstacles, has_bucket, bucket_boxes, b_rot, b_trans,

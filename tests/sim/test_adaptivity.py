@@ -5,7 +5,7 @@ import pytest
 
 import sim
 from sim.kernels.adaptivity import BOUNDARY, MERGEABLE, compact, merge_pairs, split_particles
-from sim.state import ParticleState
+from sim.state import HELD_SLOTS, ParticleState
 
 
 def _state(masses, velocities, radii):
@@ -16,6 +16,21 @@ def _state(masses, velocities, radii):
     return s
 
 
+def _lists_and_scratch(s):
+    """All-pairs neighbour lists, held contacts and merge/split scratch, in kernel argument order."""
+    cap = s.capacity
+    nbr = np.zeros((cap, 8), dtype=np.int64)
+    count = np.zeros(cap, dtype=np.int64)
+    for i in range(s.n):
+        others = [j for j in range(s.n) if j != i]
+        nbr[i, : len(others)] = others
+        count[i] = len(others)
+    width = 4 * (8 + HELD_SLOTS)
+    scratch = (np.zeros(cap, dtype=np.bool_), np.full(cap, -1, dtype=np.int64), np.zeros(width, dtype=np.int64),
+               np.zeros(width, dtype=np.bool_))  # fmt: skip
+    return (nbr, count, s.held_count, s.held_row, s.held_dist, *scratch)
+
+
 def test_merge_conserves_mass_momentum_and_volume():
     s = _state([1.0, 3.0], [[1.0, 2.0, -1.0], [0.5, -1.0, 2.0]], [0.1, 0.2])
     mass0, mom0 = s.mass[:2].sum(), s.mass[:2] @ s.v[:2]
@@ -23,9 +38,10 @@ def test_merge_conserves_mass_momentum_and_volume():
     vol0 = (s.radius[:2] ** 3).sum()
     partner = np.array([1, 0, -1, -1])
     removed = np.zeros(4, dtype=np.int64)
-    k = merge_pairs(s.x, s.v, s.v_held, s.mass, s.inv_mass, s.radius, s.level, s.cooldown, s.flags, 2, partner,
-                    1.0, 0.3, removed)  # fmt: skip
-    n = compact((s.x, s.v, s.v_held), (s.mass, s.inv_mass, s.radius, s.cooldown), s.flags, s.level, 2, removed, k)
+    k, _ = merge_pairs(s.x, s.v, s.v_held, s.mass, s.inv_mass, s.radius, s.level, s.cooldown, 2, partner, 1.0, 0.3,
+                       *_lists_and_scratch(s), removed)  # fmt: skip
+    n = compact((s.x, s.v, s.v_held), (s.mass, s.inv_mass, s.radius, s.cooldown), s.flags, s.level, s.held_count,
+                s.held_row, s.held_dist, 2, removed, k)  # fmt: skip
     assert n == 1
     np.testing.assert_allclose(s.mass[0], mass0, rtol=1e-12)
     np.testing.assert_allclose(s.mass[0] * s.v[0], mom0, rtol=1e-12)
@@ -41,8 +57,8 @@ def test_split_conserves_mass_momentum_energy_and_appends_one_child():
     status = np.array([BOUNDARY, BOUNDARY, 0, 0], dtype=np.int8)
     u = np.zeros((4, 3))
     u[0] = [0.0, 0.6, 0.8]
-    n = split_particles(s.x, s.v, s.v_held, s.mass, s.inv_mass, s.radius, s.level, s.cooldown, s.flags, 2, status,
-                        1.0, u, 0.3, s.capacity)  # fmt: skip
+    n, _ = split_particles(s.x, s.v, s.v_held, s.mass, s.inv_mass, s.radius, s.level, s.cooldown, s.flags, 2, status,
+                           1.0, u, 0.3, s.capacity, *_lists_and_scratch(s))  # fmt: skip
     assert n == 3  # only the heavy particle splits
     np.testing.assert_allclose(s.mass[:3].sum(), mass0, rtol=1e-12)
     np.testing.assert_allclose(s.mass[:3] @ s.v[:3], mom0, rtol=1e-12)
@@ -55,8 +71,8 @@ def test_split_overflow_reports_without_writing():
     s = _state([2.0, 2.0], [[0, 0, 0], [0, 0, 0]], [0.1, 0.1])
     before = s.x.copy()
     status = np.array([BOUNDARY, BOUNDARY, 0, 0], dtype=np.int8)
-    n = split_particles(s.x, s.v, s.v_held, s.mass, s.inv_mass, s.radius, s.level, s.cooldown, s.flags, 2, status,
-                        1.0, np.ones((4, 3)) / np.sqrt(3), 0.3, 3)  # fmt: skip
+    n, _ = split_particles(s.x, s.v, s.v_held, s.mass, s.inv_mass, s.radius, s.level, s.cooldown, s.flags, 2, status,
+                           1.0, np.ones((4, 3)) / np.sqrt(3), 0.3, 3, *_lists_and_scratch(s))  # fmt: skip
     assert n == -1
     np.testing.assert_array_equal(s.x, before)
     assert MERGEABLE != BOUNDARY

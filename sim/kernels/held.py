@@ -1,0 +1,151 @@
+"""Held contacts: the rest distances a merge or a split takes over from the packing around it.
+
+A merged particle (at the pair's centre of mass, radius cbrt(r1^3 + r2^3)) or a pair of split
+children does not fit the place the old particles took: it overlaps some neighbours and no
+longer reaches others that leaned on the old particles. Pushing the overlapped neighbours out,
+or letting the others fall into the gap, moves the packing around it, and in a pile at its
+angle of repose that starts avalanches. So every contact the change touches is *held* at its
+current centre distance: the solver keeps the two centres at least that far apart, as it keeps
+r_i + r_j for an ordinary contact, with the same friction. Nothing moves when the change
+happens. A held overlap can only open: its rest distance follows the centres apart and the
+hold ends when it reaches r_i + r_j. A held gap (a neighbour that leaned on the old particle)
+lasts while the two stay in touch and ends when they part.
+
+Per particle up to ``HELD_SLOTS`` entries (row, rest distance [m]), kept symmetric: i holds
+(j, d) exactly when j holds (i, d). Rows are renumbered when particles are reordered
+(:func:`permute_held`) or removed (``sim.kernels.adaptivity.compact``).
+"""
+
+import math
+
+from numba import prange
+
+from sim._jit import njit, pnjit
+
+#: A neighbour counts as touching when its centre distance is below the rest distance times
+#: (1 + TOUCH_TOLERANCE); the same margin ends a held gap.
+TOUCH_TOLERANCE = 0.02
+
+
+@njit(inline="always")
+def held_slot(i, j, count, row):
+    """Slot of ``j`` among the held contacts of ``i``, or -1."""
+    for s in range(count[i]):
+        if row[i, s] == j:
+            return s
+    return -1
+
+
+@njit(inline="always")
+def rest_distance(i, j, radius, count, row, dist):
+    """Rest distance of the contact i-j [m]: the held one, or r_i + r_j."""
+    s = held_slot(i, j, count, row)
+    return dist[i, s] if s >= 0 else radius[i] + radius[j]
+
+
+@njit()
+def _drop(i, s, count, row, dist):
+    for t in range(s, count[i] - 1):
+        row[i, t] = row[i, t + 1]
+        dist[i, t] = dist[i, t + 1]
+    count[i] -= 1
+
+
+@njit()
+def forget_held(i, count, row, dist):
+    """End every held contact of particle ``i``, on both sides."""
+    for s in range(count[i]):
+        k = row[i, s]
+        t = held_slot(k, i, count, row)
+        if t >= 0:
+            _drop(k, t, count, row, dist)
+    count[i] = 0
+
+
+@njit()
+def hold(i, k, d, count, row, dist):
+    """Hold the contact i-k at centre distance ``d`` [m]; False if either has no free slot."""
+    slots = row.shape[1]
+    if count[i] >= slots or count[k] >= slots:
+        return False
+    row[i, count[i]] = k
+    dist[i, count[i]] = d
+    count[i] += 1
+    row[k, count[k]] = i
+    dist[k, count[k]] = d
+    count[k] += 1
+    return True
+
+
+@njit()
+def distance(x, i, k):
+    """Centre distance of particles i and k [m]."""
+    return math.sqrt((x[i, 0] - x[k, 0]) ** 2 + (x[i, 1] - x[k, 1]) ** 2 + (x[i, 2] - x[k, 2]) ** 2)
+
+
+@pnjit()
+def update_held(x, radius, n, count, row, dist):
+    """Once per frame: held overlaps follow their centres apart, finished holds end.
+
+    An overlap (rest distance below r_i + r_j) takes max(rest, min(d, r_i + r_j)) and ends at
+    r_i + r_j; a gap (rest distance above it) ends once d exceeds it by ``TOUCH_TOLERANCE``.
+    Both sides compute the same from the same positions, so the entries stay symmetric; each
+    particle writes only its own entries (race-free).
+    """
+    for i in prange(n):
+        s = 0
+        while s < count[i]:
+            k = row[i, s]
+            d = distance(x, i, k)
+            natural = radius[i] + radius[k]
+            rest = dist[i, s]
+            if rest < natural:
+                rest = max(rest, min(d, natural))
+                keep = rest < natural
+            else:
+                keep = d <= rest * (1.0 + TOUCH_TOLERANCE)
+            if keep:
+                dist[i, s] = rest
+                s += 1
+            else:
+                _drop(i, s, count, row, dist)
+
+
+@njit()
+def permute_held(order, n, rank, count, row, dist, count_tmp, row_tmp, dist_tmp):
+    """Reorder the held contacts with the particles (row p takes row ``order[p]``) and renumber.
+
+    ``rank`` (>= n,) float64, ``count_tmp`` (>= n,) and ``row_tmp`` / ``dist_tmp`` (>= n, slots)
+    are scratch.
+    """
+    for p in range(n):
+        rank[order[p]] = p
+    for p in range(n):
+        q = order[p]
+        count_tmp[p] = count[q]
+        for s in range(count[q]):
+            row_tmp[p, s] = int(rank[row[q, s]])
+            dist_tmp[p, s] = dist[q, s]
+    for p in range(n):
+        count[p] = count_tmp[p]
+        for s in range(count_tmp[p]):
+            row[p, s] = row_tmp[p, s]
+            dist[p, s] = dist_tmp[p, s]
+
+
+@njit()
+def tighten_held(x, n, moved, count, row, dist):
+    """Rest distances of particles flagged in ``moved`` shrink to their current centre distances.
+
+    Used after a changed particle was pushed out of a collider: its held contacts then keep it
+    where it is instead of pushing its neighbours (both sides are updated).
+    """
+    for i in range(n):
+        if not moved[i]:
+            continue
+        for s in range(count[i]):
+            k = row[i, s]
+            d = distance(x, i, k)
+            if d < dist[i, s]:
+                dist[i, s] = d
+                dist[k, held_slot(k, i, count, row)] = d
