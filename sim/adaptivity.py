@@ -17,8 +17,16 @@ from __future__ import annotations
 import numpy as np
 
 from sim.errors import SimulationError
-from sim.kernels.adaptivity import BOUNDARY, classify, compact, merge_pairs, pair_for_merge, split_particles
-from sim.kernels.held import tighten_held, update_held
+from sim.kernels.adaptivity import (
+    BOUNDARY,
+    classify,
+    compact,
+    hold_pushed,
+    merge_pairs,
+    pair_for_merge,
+    split_particles,
+)
+from sim.kernels.held import tighten_held, update_held, update_walls
 from sim.neighbors import NeighborGrid
 from sim.state import FIELD_SUPPORT, FLAG_MOVED, HELD_SLOTS
 
@@ -37,8 +45,8 @@ class Adaptivity:
         p = sim.params
         self._sim = sim
         cap = sim.state.capacity
-        self.reach = 3.0 * p.radius
-        self.grid = NeighborGrid(sim.domain_lo, sim.domain_hi, max(self.reach, sim.max_radius * 2), cap, 8)
+        self.reach = 3.0  # classification neighbourhood, in each particle's radii
+        self.grid = NeighborGrid(sim.domain_lo, sim.domain_hi, self.reach * sim.max_radius, cap, 8)
         self.status = np.zeros(cap, dtype=np.int8)
         self.partner = np.zeros(cap, dtype=np.int64)
         self.removed = np.zeros(cap, dtype=np.int64)
@@ -48,6 +56,9 @@ class Adaptivity:
         width = 2 * (p.max_neighbors + HELD_SLOTS) * 2
         self.cand = np.zeros(width, dtype=np.int64)
         self.touched = np.zeros(width, dtype=np.bool_)
+        self.load = np.zeros(width)
+        self.wall_touched = np.zeros(6, dtype=np.bool_)
+        self.wall_load = np.zeros(6)
         self.n_merges = 0
         self.n_splits = 0
         self.n_unheld = 0
@@ -60,9 +71,12 @@ class Adaptivity:
         n = st.n
         np.subtract(st.cooldown[:n], p.frame_dt, out=st.cooldown[:n])
         held = (st.held_count, st.held_row, st.held_dist)
-        update_held(st.x, st.radius, n, *held)
+        walls = (st.held_wall, s.domain_lo, s.domain_hi, s.obstacles)
+        update_held(st.x, st.v, st.radius, n, *held, p.adaptive_merge_speed)
+        update_walls(st.x, st.radius, n, *walls)
         g = self.grid
         g.sort(st.x, n)
+        cells = (g.origin, g.inv_h, g.dims, g.start, g.order)
         b = s.bucket
         has_bucket = b is not None
         classify(st.x, st.v, st.radius, st.mass, st.cooldown, n, g.origin, g.inv_h, g.dims, g.start, g.order,
@@ -71,7 +85,8 @@ class Adaptivity:
                  s._bucket_boxes, b.rotation if has_bucket else s._eye, b.position if has_bucket else s._zero3,
                  p.adaptive_bucket_reach * p.radius, self.status)  # fmt: skip
         nbr = (s.grid.nbr, s.grid.count)
-        scratch = (self.dead, self.second_child, self.cand, self.touched)
+        scratch = (self.dead, self.second_child, self.cand, self.touched, self.load)
+        wall_scratch = (self.wall_touched, self.wall_load)
         self.dead[: st.capacity] = False
         self.second_child[: st.capacity] = -1
         self.n_unheld = 0
@@ -85,7 +100,8 @@ class Adaptivity:
             self.directions[:n][heavy] = u
             new_n, lost = split_particles(st.x, st.v, st.v_held, st.mass, st.inv_mass, st.radius, st.level,
                                           st.cooldown, st.flags, n, self.status, p.base_mass, self.directions,
-                                          p.adaptive_cooldown, st.capacity, *nbr, *held, *scratch)  # fmt: skip
+                                          p.adaptive_cooldown, st.capacity, *nbr, *held, *walls, *cells,
+                                          *scratch, *wall_scratch)  # fmt: skip
             if new_n < 0:
                 raise SimulationError(
                     f"splitting {k} particles would exceed the LR capacity {st.capacity} ({n} live)"
@@ -109,19 +125,23 @@ class Adaptivity:
             gap = np.linalg.norm(st.x_frame[first] - st.x_frame[second], axis=1)
             st.r_frame[first] = np.maximum(st.r_frame[first], st.r_frame[second] + gap / FIELD_SUPPORT)
             k, lost = merge_pairs(st.x, st.v, st.v_held, st.mass, st.inv_mass, st.radius, st.level, st.cooldown, n,
-                                  self.partner, p.base_mass, p.adaptive_cooldown, *nbr, *held, *scratch,
-                                  self.removed)  # fmt: skip
-            st.n = n = compact((st.x, st.v, st.v_held, st.x_frame), (st.mass, st.inv_mass, st.radius, st.cooldown,
-                               st.r_frame), st.flags, st.level, *held, n, self.removed, k)  # fmt: skip
+                                  self.partner, p.base_mass, p.adaptive_cooldown, *nbr, *held, *walls, *cells,
+                                  *scratch, *wall_scratch, self.removed)  # fmt: skip
             self.n_merges = k
             self.n_unheld += lost
         if self.n_merges or self.n_splits:
             s.invalidate_neighbors()
             before = st.x[:n].copy()
             s.project_positions()  # a grown or moved particle must not reach into a collider
-            pushed = np.any(st.x[:n] != before, axis=1)
-            tighten_held(st.x, n, pushed, *held)
+            pushed = np.any(st.x[:n] != before, axis=1) & ~self.dead[:n]
+            # a pushed particle keeps its place: its holds shrink to the new distances and its new
+            # overlaps are held too
+            tighten_held(st.x, st.radius, n, pushed, *held, *walls)
+            self.n_unheld += hold_pushed(st.x, st.radius, n, pushed, *cells, self.dead, self.second_child, *held)
             # grains near new or moved particles must be updated (the frame-start balls cover the
             # places of the removed partners and split parents)
-            changed = (st.cooldown[:n] == p.adaptive_cooldown) | pushed
-            st.flags[:n][changed] |= FLAG_MOVED
+            st.flags[:n][pushed | (st.cooldown[:n] == p.adaptive_cooldown)] |= FLAG_MOVED
+            if self.n_merges:
+                st.n = n = compact((st.x, st.v, st.v_held, st.x_frame), (st.mass, st.inv_mass, st.radius,
+                                   st.cooldown, st.r_frame), st.flags, st.level, *held, st.held_wall, n, self.removed,
+                                   self.n_merges)  # fmt: skip

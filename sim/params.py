@@ -105,8 +105,9 @@ class SimParams:
     # --- adaptivity ---------------------------------------------------------------------------
     adaptive: bool = field(default=False)
     """Merge interior LR particles and split boundary ones every frame (fixed mode if False)."""
-    adaptive_max_mass: float = _f(2.0, 1.0, 64.0)
-    """Largest merged mass, in base masses (2: one merge level, as in the paper)."""
+    adaptive_max_mass: float = _f(4.0, 1.0, 64.0)
+    """Largest merged mass, in base masses (2: one merge level, as in the paper; the default 4
+    allows two, which more than halves the LR count in the paper's scenes)."""
     adaptive_split_offset: float = _f(0.6, 0.0, 10.0)
     """A particle whose neighbour centre is farther than this many radii is boundary (split)."""
     adaptive_merge_offset: float = _f(0.35, 0.0, 10.0)

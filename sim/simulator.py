@@ -209,7 +209,7 @@ class Simulator:
         g = self.grid
         common = (s.radius, s.inv_mass, g.nbr, g.count, s.held_count, s.held_row, s.held_dist)
         colliders = (self.domain_lo, self.domain_hi, p.boundary_friction_static, p.boundary_friction_kinetic,
-                     self.obstacles, has_bucket, self._bucket_boxes)  # fmt: skip
+                     self.obstacles, s.held_wall, has_bucket, self._bucket_boxes)  # fmt: skip
         acc = (self._pair_n, self._pair_t, self._held_n, self._held_t)
         wall_acc = (self._wall_n, self._wall_t)
         # pre-stabilization: contacts evaluated at the start positions; both start and predicted
@@ -225,7 +225,8 @@ class Simulator:
             s.x_pred, s.correction = s.correction, s.x_pred
         update_velocities(s.x_pred, s.x_prev, n, dt, p.max_speed, p.sleep_speed, self._wall_n[:, 6], s.v,
                           s.v_held, s.x, s.flags, FLAG_MOVED, s.radius, self.domain_lo, self.domain_hi,
-                          self.obstacles, has_bucket, self._bucket_boxes, rot1, tr1, *wall_acc)  # fmt: skip
+                          self.obstacles, s.held_wall, has_bucket, self._bucket_boxes, rot1, tr1,
+                          *wall_acc)  # fmt: skip
         if has_bucket:
             bucket.end_substep()
         return t_ns
@@ -241,7 +242,8 @@ class Simulator:
         permute_particles(self.grid.order, n, s.correction, self._tmp1, s.x, s.x_prev, s.x_pred, s.v,
                           s.v_held, s.mass, s.inv_mass, s.radius, s.flags, s.level, s.cooldown, s.x_frame,
                           s.r_frame)  # fmt: skip
-        permute_held(self.grid.order, n, self._tmp1, s.held_count, s.held_row, s.held_dist, self._held_count_tmp,
+        permute_held(self.grid.order, n, self._tmp1, s.held_count, s.held_row, s.held_dist, s.held_wall,
+                     self._held_count_tmp,
                      self._held_row_tmp, self._held_dist_tmp)  # fmt: skip
         self.grid.build(positions, s.radius, n, self.margin, sorted_=True)
         self._x_build[:n] = positions[:n]
@@ -252,7 +254,7 @@ class Simulator:
         """Push the particle positions out of the colliders (positions only, velocities kept)."""
         s, b = self.state, self.bucket
         has_bucket = b is not None
-        project_colliders(s.x, s.n, s.radius, self.domain_lo, self.domain_hi, self.obstacles, has_bucket,
+        project_colliders(s.x, s.n, s.radius, self.domain_lo, self.domain_hi, self.obstacles, s.held_wall, has_bucket,
                           self._bucket_boxes, b.rotation if has_bucket else self._eye,
                           b.position if has_bucket else self._zero3, self._wall_n, self._wall_t)  # fmt: skip
 

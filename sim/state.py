@@ -38,6 +38,8 @@ class ParticleState:
         held_count: number of held contacts, shape (capacity,), int64 (see ``sim.kernels.held``).
         held_row: their partner rows, shape (capacity, HELD_SLOTS), int64.
         held_dist: their rest distances [m], shape (capacity, HELD_SLOTS), float64.
+        held_wall: held distances to the walls x-, x+, y-, y+, the floor and the obstacles [m],
+            shape (capacity, 6), float64; 0 (or anything up to the radius) means none.
         x_frame: positions at the start of the current frame [m], shape (capacity, 3), float64.
         r_frame: radii at the start of the current frame [m], shape (capacity,), float64. Together
             with ``x_frame``, the ball of radius ``FIELD_SUPPORT * r_frame`` around x_frame holds
@@ -48,7 +50,7 @@ class ParticleState:
     """
 
     FIELDS = ("x", "x_prev", "x_pred", "v", "v_held", "mass", "inv_mass", "radius", "flags", "level", "cooldown",
-              "held_count", "held_row", "held_dist")
+              "held_count", "held_row", "held_dist", "held_wall")
 
     def __init__(self, capacity: int) -> None:
         if isinstance(capacity, bool) or not isinstance(capacity, (int, np.integer)) or capacity < 1:
@@ -70,6 +72,7 @@ class ParticleState:
         self.held_count = np.zeros(capacity, dtype=np.int64)
         self.held_row = np.zeros((capacity, HELD_SLOTS), dtype=np.int64)
         self.held_dist = np.zeros((capacity, HELD_SLOTS))
+        self.held_wall = np.zeros((capacity, 6))
         self.x_frame = np.zeros((capacity, 3))
         self.r_frame = np.zeros(capacity)
         self.correction = np.zeros((capacity, 3))
@@ -116,6 +119,7 @@ class ParticleState:
         self.level[s] = 0
         self.cooldown[s] = 0.0
         self.held_count[s] = 0
+        self.held_wall[s] = 0.0
         self.n += k
 
     def snapshot(self) -> dict[str, np.ndarray]:

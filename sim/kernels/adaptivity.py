@@ -7,7 +7,16 @@ from numba import prange
 
 from sim._jit import njit, pnjit
 from sim.kernels.geometry import rigid_sdf
-from sim.kernels.held import TOUCH_TOLERANCE, distance, forget_held, held_slot, hold, rest_distance
+from sim.kernels.held import (
+    TOUCH_TOLERANCE,
+    distance,
+    forget_held,
+    held_slot,
+    hold,
+    hold_walls,
+    rest_distance,
+    wall_touch,
+)
 from sim.kernels.neighbors import cell_coords
 
 #: Classification results (:func:`classify`).
@@ -42,31 +51,35 @@ def _smallest_eigen_ratio(cxx, cyy, czz, cxy, cxz, cyz):
 
 
 @pnjit()
-def classify(x, v, radius, mass, cooldown, n, origin, inv_h, dims, start, order, reach_r, lo, hi,
+def classify(x, v, radius, mass, cooldown, n, origin, inv_h, dims, start, order, reach, lo, hi,
              n_isolated, split_offset, merge_offset, planar_ratio, merge_speed,
              has_bucket, bucket_boxes, b_rot, b_trans, bucket_reach, status):  # fmt: skip
     """Classify every LR particle as boundary, neutral or mergeable.
 
-    A particle is *boundary* if (a) it has at most ``n_isolated`` neighbours within ``reach_r``,
+    A particle is *boundary* if (a) it has at most ``n_isolated`` neighbours within ``reach``
+    times its radius,
     (b) the unweighted centre of its neighbours is more than ``split_offset`` radii away from it
     (near the free surface), (c) its neighbourhood is flat (smallest / largest eigenvalue of the
     neighbour covariance below ``planar_ratio``: a thin layer), or (d) it is within
     ``bucket_reach`` of the bucket. The floor and the container walls continue the material:
-    neighbours are mirrored across a wall within ``reach_r``, so a particle resting on the floor
+    neighbours are mirrored across a wall within that reach, so a particle resting on the floor
     is not a surface particle. A non-boundary particle is *mergeable* if its centre offset is
     below ``merge_offset`` (hysteresis), it is slower than ``merge_speed`` and its cool-down is
     over; otherwise it is *neutral*.
 
     Args:
         x, v, radius, mass, cooldown: LR state (>= n rows).
-        origin, inv_h, dims, start, order: an LR grid sorted on ``x`` with cell >= ``reach_r``.
-        reach_r: neighbourhood radius [m]. lo, hi: container corners [m].
+        origin, inv_h, dims, start, order: an LR grid sorted on ``x``, cells at least ``reach``
+            times the largest radius.
+        reach: neighbourhood radius in the particle's radii (it grows with merges, so a merged
+            particle sees as many neighbours as a base one). lo, hi: container corners [m].
         n_isolated, split_offset, merge_offset, planar_ratio, merge_speed: thresholds.
         has_bucket, bucket_boxes, b_rot, b_trans: the bucket. bucket_reach: [m].
         status: output, (>= n,) int8: BOUNDARY, NEUTRAL or MERGEABLE.
     """
-    r2 = reach_r * reach_r
     for i in prange(n):
+        reach_r = reach * radius[i]
+        r2 = reach_r * reach_r
         px = x[i, 0]
         py = x[i, 1]
         pz = x[i, 2]
@@ -210,12 +223,14 @@ def pair_for_merge(x, v, mass, radius, n, status, nbr, count, max_mass, rel_spee
 
 @njit()
 def _gather_touching(i, j, x, radius, nbr, nbr_count, held_count, held_row, held_dist, dead, second_child, cand,
-                     touched):  # fmt: skip
+                     touched, load):  # fmt: skip
     """Neighbours of ``i`` (and ``j`` if >= 0), before they change: returns their count.
 
     ``cand`` gets each distinct live neighbour row once (list and held neighbours, and the
     appended children of neighbours split in this pass), ``touched`` whether it touches ``i``
-    or ``j`` now (centre distance below its rest distance times 1 + TOUCH_TOLERANCE).
+    or ``j`` now (centre distance below its rest distance times 1 + TOUCH_TOLERANCE) and
+    ``load`` its largest compression (rest distance minus centre distance, >= 0) [m]: the
+    overlap by which the contact carries its share of the weight.
     """
     m = 0
     cap = nbr.shape[1]
@@ -238,44 +253,97 @@ def _gather_touching(i, j, x, radius, nbr, nbr_count, held_count, held_row, held
                 if seen or m >= cand.shape[0]:
                     continue
                 hit = False
+                press = 0.0
                 for q in (i, j):
-                    if q >= 0 and not hit:
-                        hit = distance(x, q, k) < rest_distance(q, k, radius, held_count, held_row,
-                                                                held_dist) * (1.0 + TOUCH_TOLERANCE)  # fmt: skip
+                    if q >= 0:
+                        rest = rest_distance(q, k, radius, held_count, held_row, held_dist)
+                        d = distance(x, q, k)
+                        if d < rest * (1.0 + TOUCH_TOLERANCE):
+                            hit = True
+                            press = max(press, rest - d)
                 cand[m] = k
                 touched[m] = hit
+                load[m] = press
                 m += 1
     return m
 
 
 @njit()
-def _hold_around(c, x, radius, m, cand, touched, held_count, held_row, held_dist):
+def _hold_around(c, x, radius, m, cand, touched, load, held_count, held_row, held_dist):
     """Hold every contact of the new particle ``c`` that overlaps or that touched the old one.
 
-    Returns the number of contacts that found no free slot (they are solved as ordinary ones).
+    A contact that touched keeps its compression (``load``): its rest distance is the centre
+    distance plus it, so it goes on carrying the same weight. Returns the number of contacts
+    that found no free slot (they are solved as ordinary ones).
     """
     lost = 0
     for t in range(m):
         k = cand[t]
         d = distance(x, c, k)
         if d < radius[c] + radius[k] or touched[t]:
-            if not hold(c, k, d, held_count, held_row, held_dist):
+            if not hold(c, k, d + load[t] if touched[t] else d, held_count, held_row, held_dist):
                 lost += 1
     return lost
 
 
 @njit()
+def _hold_new_overlaps(c, x, radius, origin, inv_h, dims, start, order, dead, second_child, held_count, held_row,
+                       held_dist):  # fmt: skip
+    """Hold every overlap of the new particle ``c`` not held yet, found in the adaptivity grid.
+
+    The grid was sorted at the start of the pass (cells of at least 3 largest radii); changed
+    particles moved by at most one largest radius since, so two cells around ``c`` hold every
+    particle that can overlap it. Children appended in this pass are reached through
+    ``second_child``. Returns the number of overlaps that found no free slot.
+    """
+    lost = 0
+    ci, cj, ck = cell_coords(x[c, 0], x[c, 1], x[c, 2], origin, inv_h, dims)
+    for a in range(max(ci - 2, 0), min(ci + 3, dims[0])):
+        for b in range(max(cj - 2, 0), min(cj + 3, dims[1])):
+            base = (a * dims[1] + b) * dims[2]
+            for slot in range(start[base + max(ck - 2, 0)], start[base + min(ck + 3, dims[2])]):
+                q = order[slot]
+                for extra in range(2):
+                    k = q if extra == 0 else second_child[q]
+                    if k < 0 or k == c or dead[k]:
+                        continue
+                    d = distance(x, c, k)
+                    if d < radius[c] + radius[k] and held_slot(c, k, held_count, held_row) < 0:
+                        if not hold(c, k, d, held_count, held_row, held_dist):
+                            lost += 1
+    return lost
+
+
+@njit()
+def hold_pushed(x, radius, n, pushed, origin, inv_h, dims, start, order, dead, second_child, held_count, held_row,
+                held_dist):  # fmt: skip
+    """Hold the new overlaps of every particle flagged in ``pushed`` (out of a collider).
+
+    Returns the number of overlaps that found no free slot.
+    """
+    lost = 0
+    for c in range(n):
+        if pushed[c]:
+            lost += _hold_new_overlaps(c, x, radius, origin, inv_h, dims, start, order, dead, second_child, held_count,
+                                       held_row, held_dist)  # fmt: skip
+    return lost
+
+
+@njit()
 def merge_pairs(x, v, v_held, mass, inv_mass, radius, level, cooldown, n, partner, base_mass, cooldown_time,
-                nbr, nbr_count, held_count, held_row, held_dist, dead, second_child, cand, touched,
+                nbr, nbr_count, held_count, held_row, held_dist, held_wall, lo, hi, obstacles, origin, inv_h, dims,
+                start, order, dead, second_child, cand, touched, load, wall_touched, wall_load,
                 removed):  # fmt: skip
     """Merge each pair (paper Eq. 1) into its lower index; returns (removed rows, unheld contacts).
 
     m = m1 + m2; v = (m1 v1 + m2 v2) / m (also for the held-back velocity); r = cbrt(r1^3 + r2^3);
     x = centre of mass. Every contact of the merged particle that overlaps, or whose neighbour
-    touched one of the pair, is held at its distance (``sim.kernels.held``), so nothing around
-    it moves. The higher index is marked ``dead`` and listed in ``removed`` (ascending) for
-    compaction; the merged particle's cool-down restarts. ``second_child`` (>= n,) int64 is -1
-    here (no splits yet); ``cand`` / ``touched`` are scratch.
+    touched one of the pair, is held at its distance (``sim.kernels.held``), and so is its
+    distance to a wall, the floor or an obstacle one of the pair touched: nothing around it
+    moves. The higher index is marked ``dead`` and listed in ``removed`` (ascending) for
+    compaction (after the caller's collider push-out); the merged particle's cool-down restarts.
+    ``second_child`` names the children appended by this pass's splits; ``cand``, ``touched``,
+    ``load``, ``wall_touched`` and ``wall_load`` are scratch.
     """
     k = 0
     lost = 0
@@ -284,9 +352,14 @@ def merge_pairs(x, v, v_held, mass, inv_mass, radius, level, cooldown, n, partne
         if j < 0 or j < i:
             continue
         m_near = _gather_touching(i, j, x, radius, nbr, nbr_count, held_count, held_row, held_dist, dead,
-                                  second_child, cand, touched)  # fmt: skip
+                                  second_child, cand, touched, load)  # fmt: skip
+        wall_touched[:] = False
+        wall_load[:] = 0.0
+        wall_touch(i, x, radius, held_wall, lo, hi, obstacles, wall_touched, wall_load)
+        wall_touch(j, x, radius, held_wall, lo, hi, obstacles, wall_touched, wall_load)
         forget_held(i, held_count, held_row, held_dist)
         forget_held(j, held_count, held_row, held_dist)
+        held_wall[j, :] = 0.0
         m1 = mass[i]
         m2 = mass[j]
         m = m1 + m2
@@ -300,7 +373,10 @@ def merge_pairs(x, v, v_held, mass, inv_mass, radius, level, cooldown, n, partne
         level[i] = np.int8(round(math.log2(m / base_mass)))
         cooldown[i] = cooldown_time
         dead[j] = True
-        lost += _hold_around(i, x, radius, m_near, cand, touched, held_count, held_row, held_dist)
+        lost += _hold_around(i, x, radius, m_near, cand, touched, load, held_count, held_row, held_dist)
+        lost += _hold_new_overlaps(i, x, radius, origin, inv_h, dims, start, order, dead, second_child, held_count,
+                                   held_row, held_dist)  # fmt: skip
+        hold_walls(i, x, radius, held_wall, lo, hi, obstacles, wall_touched, wall_load)
         removed[k] = j
         k += 1
     removed[:k].sort()
@@ -308,7 +384,7 @@ def merge_pairs(x, v, v_held, mass, inv_mass, radius, level, cooldown, n, partne
 
 
 @njit()
-def compact(arrays3, arrays1, flags, level, held_count, held_row, held_dist, n, removed, k):
+def compact(arrays3, arrays1, flags, level, held_count, held_row, held_dist, held_wall, n, removed, k):
     """Remove rows ``removed[:k]`` (ascending) by moving the last live rows in; returns the new n.
 
     ``arrays3`` is a tuple of (capacity, 3) arrays, ``arrays1`` of (capacity,) float arrays.
@@ -332,21 +408,25 @@ def compact(arrays3, arrays1, flags, level, held_count, held_row, held_dist, n, 
                 held_dist[r, s] = held_dist[last, s]
                 held_row[q, held_slot(q, last, held_count, held_row)] = r
             held_count[last] = 0
+            for slot in range(held_wall.shape[1]):
+                held_wall[r, slot] = held_wall[last, slot]
         n -= 1
     return n
 
 
 @njit()
 def split_particles(x, v, v_held, mass, inv_mass, radius, level, cooldown, flags, n, status, base_mass,
-                    directions, cooldown_time, capacity, nbr, nbr_count, held_count, held_row, held_dist, dead,
-                    second_child, cand, touched):  # fmt: skip
+                    directions, cooldown_time, capacity, nbr, nbr_count, held_count, held_row, held_dist,
+                    held_wall, lo, hi, obstacles, origin, inv_h, dims, start, order, dead, second_child, cand,
+                    touched, load, wall_touched, wall_load):  # fmt: skip
     """Split every boundary particle heavier than the base mass in two (paper Eq. 2).
 
     Children get m / 2, radius r / cbrt(2) and the parent's velocity (momentum and kinetic
     energy conserved), placed at x +- r_c u along the unit vector ``directions[i]`` drawn by
     the caller. The second child is appended (``second_child[i]`` names it); both restart their
     cool-down. Each child holds every contact that overlaps or whose neighbour touched the
-    parent (``sim.kernels.held``). Rows marked ``dead`` are skipped as neighbours.
+    parent, and its distance to every wall, floor or obstacle the parent touched
+    (``sim.kernels.held``). Rows marked ``dead`` are skipped as neighbours.
 
     Returns (new live count, unheld contacts), or (-1, 0) with nothing written if the children
     would not fit in ``capacity``.
@@ -363,7 +443,10 @@ def split_particles(x, v, v_held, mass, inv_mass, radius, level, cooldown, flags
         if not (status[i] == BOUNDARY and mass[i] > base_mass * 1.0000001 and cooldown[i] <= 0.0 and not dead[i]):
             continue
         m_near = _gather_touching(i, -1, x, radius, nbr, nbr_count, held_count, held_row, held_dist, dead,
-                                  second_child, cand, touched)  # fmt: skip
+                                  second_child, cand, touched, load)  # fmt: skip
+        wall_touched[:] = False
+        wall_load[:] = 0.0
+        wall_touch(i, x, radius, held_wall, lo, hi, obstacles, wall_touched, wall_load)
         forget_held(i, held_count, held_row, held_dist)
         half = 0.5 * mass[i]
         rc = radius[i] / 2.0 ** (1.0 / 3.0)
@@ -385,7 +468,12 @@ def split_particles(x, v, v_held, mass, inv_mass, radius, level, cooldown, flags
         dead[c] = False
         second_child[c] = -1
         second_child[i] = c
-        lost += _hold_around(i, x, radius, m_near, cand, touched, held_count, held_row, held_dist)
-        lost += _hold_around(c, x, radius, m_near, cand, touched, held_count, held_row, held_dist)
+        lost += _hold_around(i, x, radius, m_near, cand, touched, load, held_count, held_row, held_dist)
+        lost += _hold_around(c, x, radius, m_near, cand, touched, load, held_count, held_row, held_dist)
+        for child in (i, c):
+            lost += _hold_new_overlaps(child, x, radius, origin, inv_h, dims, start, order, dead, second_child,
+                                       held_count, held_row, held_dist)  # fmt: skip
+        hold_walls(i, x, radius, held_wall, lo, hi, obstacles, wall_touched, wall_load)
+        hold_walls(c, x, radius, held_wall, lo, hi, obstacles, wall_touched, wall_load)
         m_new += 1
     return m_new, lost

@@ -9,7 +9,12 @@ current centre distance: the solver keeps the two centres at least that far apar
 r_i + r_j for an ordinary contact, with the same friction. Nothing moves when the change
 happens. A held overlap can only open: its rest distance follows the centres apart and the
 hold ends when it reaches r_i + r_j. A held gap (a neighbour that leaned on the old particle)
-lasts while the two stay in touch and ends when they part.
+lasts while the two stay in touch and move together, and ends when they part.
+
+The static colliders are held the same way: ``held_wall[i, slot]`` (slots 0-3 the walls x-,
+x+, y-, y+, 4 the floor, 5 the obstacles) is a distance the particle keeps from that collider
+where it exceeds its radius, so a merged particle whose lower half rested on the floor does not
+drop onto it. (Overlaps with colliders are not held: changed particles are pushed out.)
 
 Per particle up to ``HELD_SLOTS`` entries (row, rest distance [m]), kept symmetric: i holds
 (j, d) exactly when j holds (i, d). Rows are renumbered when particles are reordered
@@ -21,6 +26,7 @@ import math
 from numba import prange
 
 from sim._jit import njit, pnjit
+from sim.kernels.geometry import boxes_sdf
 
 #: A neighbour counts as touching when its centre distance is below the rest distance times
 #: (1 + TOUCH_TOLERANCE); the same margin ends a held gap.
@@ -84,11 +90,13 @@ def distance(x, i, k):
 
 
 @pnjit()
-def update_held(x, radius, n, count, row, dist):
+def update_held(x, v, radius, n, count, row, dist, part_speed):
     """Once per frame: held overlaps follow their centres apart, finished holds end.
 
     An overlap (rest distance below r_i + r_j) takes max(rest, min(d, r_i + r_j)) and ends at
-    r_i + r_j; a gap (rest distance above it) ends once d exceeds it by ``TOUCH_TOLERANCE``.
+    r_i + r_j; a gap (rest distance above it) ends once d exceeds it by ``TOUCH_TOLERANCE`` or
+    the two move apart faster than ``part_speed`` [m/s] (a gap holds a packing at rest; in a
+    flow it would make the merged particle act bigger than it is).
     Both sides compute the same from the same positions, so the entries stay symmetric; each
     particle writes only its own entries (race-free).
     """
@@ -103,7 +111,8 @@ def update_held(x, radius, n, count, row, dist):
                 rest = max(rest, min(d, natural))
                 keep = rest < natural
             else:
-                keep = d <= rest * (1.0 + TOUCH_TOLERANCE)
+                dv2 = (v[i, 0] - v[k, 0]) ** 2 + (v[i, 1] - v[k, 1]) ** 2 + (v[i, 2] - v[k, 2]) ** 2
+                keep = d <= rest * (1.0 + TOUCH_TOLERANCE) and dv2 <= part_speed * part_speed
             if keep:
                 dist[i, s] = rest
                 s += 1
@@ -112,7 +121,7 @@ def update_held(x, radius, n, count, row, dist):
 
 
 @njit()
-def permute_held(order, n, rank, count, row, dist, count_tmp, row_tmp, dist_tmp):
+def permute_held(order, n, rank, count, row, dist, held_wall, count_tmp, row_tmp, dist_tmp):
     """Reorder the held contacts with the particles (row p takes row ``order[p]``) and renumber.
 
     ``rank`` (>= n,) float64, ``count_tmp`` (>= n,) and ``row_tmp`` / ``dist_tmp`` (>= n, slots)
@@ -131,21 +140,82 @@ def permute_held(order, n, rank, count, row, dist, count_tmp, row_tmp, dist_tmp)
         for s in range(count_tmp[p]):
             row[p, s] = row_tmp[p, s]
             dist[p, s] = dist_tmp[p, s]
+    for p in range(n):
+        for s in range(6):
+            dist_tmp[p, s] = held_wall[order[p], s]
+    for p in range(n):
+        for s in range(6):
+            held_wall[p, s] = dist_tmp[p, s]
 
 
 @njit()
-def tighten_held(x, n, moved, count, row, dist):
+def tighten_held(x, radius, n, moved, count, row, dist, held_wall, lo, hi, obstacles):
     """Rest distances of particles flagged in ``moved`` shrink to their current centre distances.
 
     Used after a changed particle was pushed out of a collider: its held contacts then keep it
-    where it is instead of pushing its neighbours (both sides are updated).
+    where it is instead of pushing its neighbours (both sides are updated), and its held
+    collider distances shrink likewise.
     """
     for i in range(n):
         if not moved[i]:
             continue
+        for slot in range(6):
+            if held_wall[i, slot] > radius[i]:
+                phi = collider_distance(slot, x[i, 0], x[i, 1], x[i, 2], lo, hi, obstacles)
+                if phi < held_wall[i, slot]:
+                    held_wall[i, slot] = phi if phi > radius[i] else 0.0
         for s in range(count[i]):
             k = row[i, s]
             d = distance(x, i, k)
             if d < dist[i, s]:
                 dist[i, s] = d
                 dist[k, held_slot(k, i, count, row)] = d
+
+
+@njit(inline="always")
+def collider_distance(slot, px, py, pz, lo, hi, obstacles):
+    """Distance of a point to wall ``slot`` (0-3: x-, x+, y-, y+; 4: floor; 5: obstacles) [m]."""
+    if slot == 5:
+        if obstacles.shape[0] == 0:
+            return math.inf
+        phi, _, _, _ = boxes_sdf(px, py, pz, obstacles)
+        return phi
+    q = px if slot < 2 else (py if slot < 4 else pz)
+    axis = 0 if slot < 2 else (1 if slot < 4 else 2)
+    return q - lo[axis] if slot % 2 == 0 else hi[axis] - q
+
+
+@njit()
+def wall_touch(q, x, radius, held_wall, lo, hi, obstacles, touched, load):
+    """Mark in ``touched`` / ``load`` (6,) the static colliders particle ``q`` touches now."""
+    for slot in range(6):
+        rest = max(radius[q], held_wall[q, slot])
+        phi = collider_distance(slot, x[q, 0], x[q, 1], x[q, 2], lo, hi, obstacles)
+        if phi < rest * (1.0 + TOUCH_TOLERANCE):
+            touched[slot] = True
+            load[slot] = max(load[slot], rest - phi)
+
+
+@njit()
+def hold_walls(c, x, radius, held_wall, lo, hi, obstacles, touched, load):
+    """Particle ``c`` keeps its distance (plus the load) to every collider the old one touched."""
+    for slot in range(6):
+        held_wall[c, slot] = 0.0
+        if touched[slot]:
+            phi = collider_distance(slot, x[c, 0], x[c, 1], x[c, 2], lo, hi, obstacles)
+            if phi > radius[c]:
+                held_wall[c, slot] = phi + load[slot]
+
+
+@pnjit()
+def update_walls(x, radius, n, held_wall, lo, hi, obstacles):
+    """Once per frame: a held collider distance ends when the particle has left it."""
+    for i in prange(n):
+        for slot in range(6):
+            rest = held_wall[i, slot]
+            if rest > radius[i]:
+                phi = collider_distance(slot, x[i, 0], x[i, 1], x[i, 2], lo, hi, obstacles)
+                if phi > rest * (1.0 + TOUCH_TOLERANCE):
+                    held_wall[i, slot] = 0.0
+            elif rest != 0.0:
+                held_wall[i, slot] = 0.0

@@ -175,7 +175,7 @@ def _particle_correction(i, pos, ref, radius, inv_mass, nbr, count, held_count, 
 
 @njit(inline="always")
 def _collide_point(i, px, py, pz, ri, ref, friction, first,
-                   lo, hi, wall_mu_s, wall_mu_k, obstacles,
+                   lo, hi, wall_mu_s, wall_mu_k, obstacles, held_wall,
                    has_bucket, bucket_boxes, b_rot, b_trans, m_rot, m_trans, bucket_mu_s, bucket_mu_k,
                    wall_n, wall_t):  # fmt: skip
     """Resolve particle ``i`` at (px, py, pz) against the bucket, the obstacles, floor and walls.
@@ -183,17 +183,22 @@ def _collide_point(i, px, py, pz, ri, ref, friction, first,
     Colliders are immovable, so each contact is applied in full (not averaged with the particle
     contacts), in sequence; the container comes last and so always wins. With ``friction`` the
     slip is measured from ``ref[i]`` (relative to the bucket's motion for the bucket) and
-    ``wall_n`` / ``wall_t`` accumulate per collider slot (0-4 floor and walls x-, x+, y-, y+, z-;
-    5 obstacles; 6 bucket). Returns the new position.
+    ``wall_n`` / ``wall_t`` accumulate per collider slot (0-4 walls x-, x+, y-, y+ and floor;
+    5 obstacles; 6 bucket). ``held_wall[i, slot]`` (slots 0-5) is a held contact distance
+    (``sim.kernels.held``): where it exceeds the radius the particle keeps that far from the
+    collider. Returns the new position.
     """
     if friction and first:
         for a in range(7):
             wall_n[i, a] = 0.0
             wall_t[i, a] = 0.0
+    reach = ri
+    for slot in range(6):
+        reach = max(reach, held_wall[i, slot])
     # fast exit: clear of the floor and walls, and no obstacle or bucket to test
     if (
-        not has_bucket and obstacles.shape[0] == 0 and pz - lo[2] >= ri
-        and px - lo[0] >= ri and hi[0] - px >= ri and py - lo[1] >= ri and hi[1] - py >= ri
+        not has_bucket and obstacles.shape[0] == 0 and pz - lo[2] >= reach
+        and px - lo[0] >= reach and hi[0] - px >= reach and py - lo[1] >= reach and hi[1] - py >= reach
     ):  # fmt: skip
         return px, py, pz
     for slot in range(6, -1, -1):
@@ -223,9 +228,10 @@ def _collide_point(i, px, py, pz, ri, ref, friction, first,
             nz = sign if axis == 2 else 0.0
             mu_s = wall_mu_s
             mu_k = wall_mu_k
-        if phi >= ri:
+        rest = ri if slot == 6 else max(ri, held_wall[i, slot])
+        if phi >= rest:
             continue
-        depth = ri - phi
+        depth = rest - phi
         ux = depth * nx
         uy = depth * ny
         uz = depth * nz
@@ -254,7 +260,7 @@ def _collide_point(i, px, py, pz, ri, ref, friction, first,
 
 @pnjit()
 def jacobi_pass(src, ref, n, radius, inv_mass, nbr, count, held_count, held_row, held_dist, friction, mu_s, mu_k,
-                omega, first, pair_n, pair_t, held_n, held_t, lo, hi, wall_mu_s, wall_mu_k, obstacles,
+                omega, first, pair_n, pair_t, held_n, held_t, lo, hi, wall_mu_s, wall_mu_k, obstacles, held_wall,
                 has_bucket, bucket_boxes, b_rot, b_trans, m_rot, m_trans, bucket_mu_s, bucket_mu_k,
                 wall_n, wall_t, stabilize, shifted, dst):  # fmt: skip
     """One Jacobi iteration: particle contacts (averaged), then colliders (in full), ``src -> dst``.
@@ -275,6 +281,7 @@ def jacobi_pass(src, ref, n, radius, inv_mass, nbr, count, held_count, held_row,
         lo, hi: container corners [m], (3,); floor z = lo[2], walls at lo/hi in x and y.
         wall_mu_s, wall_mu_k: friction against floor, walls and obstacles.
         obstacles: static axis-aligned boxes (B, 6) = centre, half extents [m].
+        held_wall: held distances to the container walls, floor and obstacles [m], (>= n, 6).
         has_bucket, bucket_boxes: bucket plates in the body frame (P, 6) [m].
         b_rot, b_trans: bucket pose used for the constraint, (3, 3) and (3,).
         m_rot, m_trans: rigid motion of the bucket over the substep, y -> m_rot y + m_trans.
@@ -290,7 +297,7 @@ def jacobi_pass(src, ref, n, radius, inv_mass, nbr, count, held_count, held_row,
                                           held_t)  # fmt: skip
         px, py, pz = _collide_point(
             i, src[i, 0] + cx, src[i, 1] + cy, src[i, 2] + cz, radius[i], ref, friction, first,
-            lo, hi, wall_mu_s, wall_mu_k, obstacles, has_bucket, bucket_boxes, b_rot, b_trans,
+            lo, hi, wall_mu_s, wall_mu_k, obstacles, held_wall, has_bucket, bucket_boxes, b_rot, b_trans,
             m_rot, m_trans, bucket_mu_s, bucket_mu_k, wall_n, wall_t,
         )  # fmt: skip
         if stabilize:
@@ -303,11 +310,12 @@ def jacobi_pass(src, ref, n, radius, inv_mass, nbr, count, held_count, held_row,
 
 
 @njit(inline="always")
-def _project_point(i, px, py, pz, ri, lo, hi, obstacles, has_bucket, bucket_boxes, b_rot, b_trans, wall_n, wall_t):
+def _project_point(i, px, py, pz, ri, lo, hi, obstacles, held_wall, has_bucket, bucket_boxes, b_rot, b_trans, wall_n,
+                   wall_t):  # fmt: skip
     """Hard push-out (no friction) of one particle from the bucket, obstacles and container."""
     for _ in range(3):  # repeated while it moves: a particle in a corner touches two colliders
         qx, qy, qz = _collide_point(
-            i, px, py, pz, ri, wall_n, False, False, lo, hi, 0.0, 0.0, obstacles,
+            i, px, py, pz, ri, wall_n, False, False, lo, hi, 0.0, 0.0, obstacles, held_wall,
             has_bucket, bucket_boxes, b_rot, b_trans, b_rot, b_trans, 0.0, 0.0, wall_n, wall_t,
         )  # fmt: skip
         moved = qx != px or qy != py or qz != pz
@@ -318,12 +326,12 @@ def _project_point(i, px, py, pz, ri, lo, hi, obstacles, has_bucket, bucket_boxe
 
 
 @pnjit()
-def project_colliders(pos, n, radius, lo, hi, obstacles, has_bucket, bucket_boxes, b_rot, b_trans,
+def project_colliders(pos, n, radius, lo, hi, obstacles, held_wall, has_bucket, bucket_boxes, b_rot, b_trans,
                       wall_n, wall_t):  # fmt: skip
     """Hard push-out (no friction) of every particle from the bucket, obstacles and container."""
     for i in prange(n):
-        px, py, pz = _project_point(i, pos[i, 0], pos[i, 1], pos[i, 2], radius[i], lo, hi, obstacles, has_bucket,
-                                    bucket_boxes, b_rot, b_trans, wall_n, wall_t)  # fmt: skip
+        px, py, pz = _project_point(i, pos[i, 0], pos[i, 1], pos[i, 2], radius[i], lo, hi, obstacles, held_wall,
+                                    has_bucket, bucket_boxes, b_rot, b_trans, wall_n, wall_t)  # fmt: skip
         pos[i, 0] = px
         pos[i, 1] = py
         pos[i, 2] = pz
@@ -331,7 +339,8 @@ def project_colliders(pos, n, radius, lo, hi, obstacles, has_bucket, bucket_boxe
 
 @pnjit()
 def update_velocities(x_pred, x_prev, n, dt, max_speed, sleep_speed, bucket_contact, v, v_held, x, flags, moved,
-                      radius, lo, hi, obstacles, has_bucket, bucket_boxes, b_rot, b_trans, wall_n, wall_t):  # fmt: skip
+                      radius, lo, hi, obstacles, held_wall, has_bucket, bucket_boxes, b_rot, b_trans, wall_n,
+                      wall_t):  # fmt: skip
     """Project out of the colliders, then ``v = (x_pred - x_prev) / dt`` (clamped) and ``x = x_pred``.
 
     The projection (:func:`project_colliders`, fused here to save a pass over the particles)
@@ -356,7 +365,7 @@ def update_velocities(x_pred, x_prev, n, dt, max_speed, sleep_speed, bucket_cont
     inv_dt = 1.0 / dt
     for i in prange(n):
         px, py, pz = _project_point(i, x_pred[i, 0], x_pred[i, 1], x_pred[i, 2], radius[i], lo, hi, obstacles,
-                                    has_bucket, bucket_boxes, b_rot, b_trans, wall_n, wall_t)  # fmt: skip
+                                    held_wall, has_bucket, bucket_boxes, b_rot, b_trans, wall_n, wall_t)  # fmt: skip
         x_pred[i, 0] = px
         x_pred[i, 1] = py
         x_pred[i, 2] = pz

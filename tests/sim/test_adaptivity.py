@@ -27,8 +27,11 @@ def _lists_and_scratch(s):
         count[i] = len(others)
     width = 4 * (8 + HELD_SLOTS)
     scratch = (np.zeros(cap, dtype=np.bool_), np.full(cap, -1, dtype=np.int64), np.zeros(width, dtype=np.int64),
-               np.zeros(width, dtype=np.bool_))  # fmt: skip
-    return (nbr, count, s.held_count, s.held_row, s.held_dist, *scratch)
+               np.zeros(width, dtype=np.bool_), np.zeros(width))  # fmt: skip
+    walls = (s.held_wall, np.full(3, -10.0), np.full(3, 10.0), np.zeros((0, 6)))
+    one_cell = (np.full(3, -10.0), 0.01, np.ones(3, dtype=np.int64), np.array([0, s.n]), np.arange(cap))
+    return (nbr, count, s.held_count, s.held_row, s.held_dist, *walls, *one_cell, *scratch, np.zeros(6, dtype=np.bool_),
+            np.zeros(6))  # fmt: skip
 
 
 def test_merge_conserves_mass_momentum_and_volume():
@@ -41,7 +44,7 @@ def test_merge_conserves_mass_momentum_and_volume():
     k, _ = merge_pairs(s.x, s.v, s.v_held, s.mass, s.inv_mass, s.radius, s.level, s.cooldown, 2, partner, 1.0, 0.3,
                        *_lists_and_scratch(s), removed)  # fmt: skip
     n = compact((s.x, s.v, s.v_held), (s.mass, s.inv_mass, s.radius, s.cooldown), s.flags, s.level, s.held_count,
-                s.held_row, s.held_dist, 2, removed, k)  # fmt: skip
+                s.held_row, s.held_dist, s.held_wall, 2, removed, k)  # fmt: skip
     assert n == 1
     np.testing.assert_allclose(s.mass[0], mass0, rtol=1e-12)
     np.testing.assert_allclose(s.mass[0] * s.v[0], mom0, rtol=1e-12)
@@ -90,7 +93,40 @@ def test_adaptive_run_conserves_mass_and_momentum_bookkeeping_and_reduces_count(
         assert st["total_mass"] == pytest.approx(m0, rel=1e-12)
         assert sum(st["n_lr_per_level"].values()) == s.lr.n
         assert np.all(s.lr.x[:, 2] - s.lr.radius >= -1e-12)
+        _assert_held_contacts_symmetric(s.state)
     assert merges > 0 and s.lr.n < n0
+
+
+def _assert_held_contacts_symmetric(st):
+    """Every held contact names a live row and is held by both sides at the same distance."""
+    for i in range(st.n):
+        for slot in range(st.held_count[i]):
+            j = st.held_row[i, slot]
+            assert 0 <= j < st.n and j != i
+            back = np.flatnonzero(st.held_row[j, : st.held_count[j]] == i)
+            assert len(back) == 1 and st.held_dist[j, back[0]] == st.held_dist[i, slot]
+
+
+def test_settled_pile_stays_settled_when_adaptivity_starts():
+    """A pile at rest (fixed mode) switched to adaptive: it merges down to under 60 % and stays put.
+
+    Over the last second of 2.5 s the median kinetic energy per particle is that of a base
+    particle below 1 cm/s and the angle of repose moved by less than 3 degrees.
+    """
+    s = sim.scenes.build("piling", adaptive=True, scale=0.2, hr_per_lr=0)
+    adaptivity, s.adaptivity = s.adaptivity, None
+    s.step(150)
+    angle0, n0 = sim.scenes.repose_angle(s), s.lr.n
+    s.adaptivity = adaptivity
+    s.step(1)
+    assert s.stats()["n_merges"] > 0.2 * n0
+    energy = []
+    for _ in range(150):
+        s.step(1)
+        energy.append(s.kinetic_energy() / s.lr.n)
+    assert np.median(energy[-60:]) < s.mean_kinetic_energy_threshold(0.01)
+    assert abs(sim.scenes.repose_angle(s) - angle0) < 3.0
+    assert s.lr.n < 0.6 * n0
 
 
 def test_adaptive_mode_is_deterministic_across_threads(threads):

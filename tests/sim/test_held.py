@@ -1,0 +1,70 @@
+"""Held contacts (sim.kernels.held): symmetric bookkeeping, opening overlaps, ending gaps."""
+
+import numpy as np
+
+from sim.kernels.held import forget_held, hold, permute_held, update_held
+from sim.state import HELD_SLOTS
+
+
+def _arrays(cap):
+    return np.zeros(cap, dtype=np.int64), np.zeros((cap, HELD_SLOTS), dtype=np.int64), np.zeros((cap, HELD_SLOTS))
+
+
+def test_held_overlap_only_opens_and_a_gap_ends_when_the_pair_parts():
+    x = np.array([[0.0, 0.0, 0.0], [0.015, 0.0, 0.0], [0.0, 0.06, 0.0]])
+    radius = np.full(3, 0.01)
+    v = np.zeros((3, 3))
+    count, row, dist = _arrays(3)
+    assert hold(0, 1, 0.015, count, row, dist)  # overlap: natural distance 0.02
+    assert hold(0, 2, 0.06, count, row, dist)  # gap: a neighbour that leaned on a bigger particle
+    x[1, 0] = 0.017  # the overlap opens a little: the rest distance follows
+    update_held(x, v, radius, 3, count, row, dist, 0.05)
+    assert count[0] == 2 and dist[0, 0] == dist[1, 0] == 0.017
+    x[1, 0] = 0.016  # and does not come back
+    update_held(x, v, radius, 3, count, row, dist, 0.05)
+    assert dist[0, 0] == 0.017
+    x[1, 0] = 0.021  # opened past r_i + r_j: the hold ends on both sides
+    x[2, 1] = 0.0605  # the gap neighbour stays in touch (within the tolerance)
+    update_held(x, v, radius, 3, count, row, dist, 0.05)
+    assert count[1] == 0 and count[0] == 1 and row[0, 0] == 2 and dist[2, 0] == 0.06
+    v[2, 0] = 0.06  # sliding away faster than the parting speed
+    update_held(x, v, radius, 3, count, row, dist, 0.05)
+    assert count.sum() == 0
+    assert hold(0, 2, 0.06, count, row, dist)
+    v[2, 0] = 0.0
+    x[2, 1] = 0.07  # parted
+    update_held(x, v, radius, 3, count, row, dist, 0.05)
+    assert count.sum() == 0
+
+
+def test_hold_refuses_a_full_row_and_forget_clears_both_sides():
+    count, row, dist = _arrays(HELD_SLOTS + 2)
+    for k in range(1, HELD_SLOTS + 1):
+        assert hold(0, k, 0.01, count, row, dist)
+    assert not hold(0, HELD_SLOTS + 1, 0.01, count, row, dist)
+    assert count[HELD_SLOTS + 1] == 0
+    forget_held(0, count, row, dist)
+    assert count.sum() == 0
+
+
+def test_permute_held_keeps_every_pair_with_the_same_particles():
+    rng = np.random.default_rng(3)
+    n = 40
+    count, row, dist = _arrays(n)
+    ident = np.arange(n)  # particle identity, permuted like any particle field
+    for _ in range(60):
+        i, k = rng.choice(n, 2, replace=False)
+        if k not in row[i, : count[i]]:
+            hold(i, k, float(rng.random()), count, row, dist)
+    before = {(min(a, b), max(a, b), dist[a, s]) for a in range(n) for s, b in enumerate(row[a, : count[a]])}
+    order = rng.permutation(n)
+    permute_held(order, n, np.zeros(n), count, row, dist, np.zeros((n, 6)), np.zeros(n, dtype=np.int64),
+                 np.zeros((n, HELD_SLOTS), dtype=np.int64), np.zeros((n, HELD_SLOTS)))  # fmt: skip
+    ident = ident[order]
+    after = set()
+    for p in range(n):
+        for s in range(count[p]):
+            q = row[p, s]
+            a, b = ident[p], ident[q]
+            after.add((min(a, b), max(a, b), dist[p, s]))
+    assert after == before
