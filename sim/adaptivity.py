@@ -46,7 +46,8 @@ class Adaptivity:
         self._sim = sim
         cap = sim.state.capacity
         self.reach = 3.0  # classification neighbourhood, in each particle's radii
-        self.grid = NeighborGrid(sim.domain_lo, sim.domain_hi, self.reach * sim.max_radius, cap, 8)
+        self.grid = NeighborGrid(sim.domain_lo, sim.domain_hi, self.reach * p.radius, cap, 8)
+        self.search = 4.0 * sim.max_radius  # how far a changed particle's new overlaps may lie
         self.status = np.zeros(cap, dtype=np.int8)
         self.partner = np.zeros(cap, dtype=np.int64)
         self.removed = np.zeros(cap, dtype=np.int64)
@@ -62,21 +63,34 @@ class Adaptivity:
         self.n_merges = 0
         self.n_splits = 0
         self.n_unheld = 0
+        self.n_skipped = 0
+        self._changed = True
 
     def apply(self) -> None:
-        """One adaptivity pass over the live LR particles (call between frames)."""
+        """One adaptivity pass over the live LR particles (call between frames).
+
+        A pass can change nothing when no particle moved during the frame, the last pass changed
+        nothing, no cool-down ran out and there is no bucket: then it is skipped (counted in
+        ``n_skipped``), which makes a settled scene cheap.
+        """
         s = self._sim
         p = s.params
         st = s.state
         n = st.n
-        np.subtract(st.cooldown[:n], p.frame_dt, out=st.cooldown[:n])
+        cooldown = st.cooldown[:n]
+        expired = np.any((cooldown > 0.0) & (cooldown <= p.frame_dt))
+        np.subtract(cooldown, p.frame_dt, out=cooldown)
+        if not (self._changed or expired or s.bucket is not None or np.any(st.flags[:n] & FLAG_MOVED)):
+            self.n_merges = self.n_splits = self.n_unheld = 0
+            self.n_skipped += 1
+            return
         held = (st.held_count, st.held_row, st.held_dist)
         walls = (st.held_wall, s.domain_lo, s.domain_hi, s.obstacles)
         update_held(st.x, st.v, st.radius, n, *held, p.adaptive_merge_speed)
         update_walls(st.x, st.radius, n, *walls)
         g = self.grid
         g.sort(st.x, n)
-        cells = (g.origin, g.inv_h, g.dims, g.start, g.order)
+        cells = (g.origin, g.inv_h, g.dims, g.start, g.order, self.search)
         b = s.bucket
         has_bucket = b is not None
         classify(st.x, st.v, st.radius, st.mass, st.cooldown, n, g.origin, g.inv_h, g.dims, g.start, g.order,
@@ -145,3 +159,6 @@ class Adaptivity:
                 st.n = n = compact((st.x, st.v, st.v_held, st.x_frame), (st.mass, st.inv_mass, st.radius,
                                    st.cooldown, st.r_frame), st.flags, st.level, *held, st.held_wall, n, self.removed,
                                    self.n_merges)  # fmt: skip
+        self._changed = bool(self.n_merges or self.n_splits)
+        if not s._grid_dirty:  # the holds changed under valid lists (a rebuild attaches them itself)
+            s.attach_held()

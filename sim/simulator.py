@@ -11,7 +11,7 @@ import numpy as np
 from sim.adaptivity import Adaptivity
 from sim.bucket import Bucket
 from sim.errors import SimulationError
-from sim.kernels.held import permute_held
+from sim.kernels.held import attach_held, permute_held
 from sim.kernels.neighbors import permute_particles
 from sim.kernels.pbd import (
     all_finite,
@@ -97,6 +97,8 @@ class Simulator:
         k = params.max_neighbors
         self._pair_n = np.zeros((capacity, k))
         self._pair_t = np.zeros((capacity, k))
+        self._nbr_rest = np.zeros((capacity, k))
+        self._held_in_list = np.zeros((capacity, HELD_SLOTS), dtype=np.bool_)
         self._held_n = np.zeros((capacity, HELD_SLOTS))
         self._held_t = np.zeros((capacity, HELD_SLOTS))
         self._held_count_tmp = np.zeros(capacity, dtype=np.int64)
@@ -207,7 +209,8 @@ class Simulator:
             self._rebuild_neighbors(s.x_pred)
         t_ns = time.perf_counter() - t0
         g = self.grid
-        common = (s.radius, s.inv_mass, g.nbr, g.count, s.held_count, s.held_row, s.held_dist)
+        common = (s.radius, s.inv_mass, g.nbr, g.count, self._nbr_rest, s.held_count, s.held_row, s.held_dist,
+                  self._held_in_list)  # fmt: skip
         colliders = (self.domain_lo, self.domain_hi, p.boundary_friction_static, p.boundary_friction_kinetic,
                      self.obstacles, s.held_wall, has_bucket, self._bucket_boxes)  # fmt: skip
         acc = (self._pair_n, self._pair_t, self._held_n, self._held_t)
@@ -246,9 +249,16 @@ class Simulator:
                      self._held_count_tmp,
                      self._held_row_tmp, self._held_dist_tmp)  # fmt: skip
         self.grid.build(positions, s.radius, n, self.margin, sorted_=True)
+        self.attach_held()
         self._x_build[:n] = positions[:n]
         self._grid_dirty = False
         self.n_neighbor_builds += 1
+
+    def attach_held(self) -> None:
+        """Give the neighbour lists the current held contacts (after a list build or a pass)."""
+        s = self.state
+        attach_held(s.n, s.radius, self.grid.nbr, self.grid.count, s.held_count, s.held_row, s.held_dist,
+                    self._nbr_rest, self._held_in_list)  # fmt: skip
 
     def project_positions(self) -> None:
         """Push the particle positions out of the colliders (positions only, velocities kept)."""
@@ -370,6 +380,7 @@ class Simulator:
             self._x_build[:n] = xb
             self.grid.refit(xb.min(axis=0), xb.max(axis=0) + 1e-9)
             self.grid.build(self._x_build, self.state.radius, n, self.margin)
+            self.attach_held()
             self._grid_dirty = False
         if self.bucket is not None:
             self.bucket.set_pose(b[:3], float(b[3]))

@@ -69,8 +69,8 @@ def classify(x, v, radius, mass, cooldown, n, origin, inv_h, dims, start, order,
 
     Args:
         x, v, radius, mass, cooldown: LR state (>= n rows).
-        origin, inv_h, dims, start, order: an LR grid sorted on ``x``, cells at least ``reach``
-            times the largest radius.
+        origin, inv_h, dims, start, order: an LR grid sorted on ``x`` (any cell size; each
+            particle scans the cells its reach spans).
         reach: neighbourhood radius in the particle's radii (it grows with merges, so a merged
             particle sees as many neighbours as a base one). lo, hi: container corners [m].
         n_isolated, split_offset, merge_offset, planar_ratio, merge_speed: thresholds.
@@ -83,7 +83,8 @@ def classify(x, v, radius, mass, cooldown, n, origin, inv_h, dims, start, order,
         px = x[i, 0]
         py = x[i, 1]
         pz = x[i, 2]
-        ci, cj, ck = cell_coords(px, py, pz, origin, inv_h, dims)
+        a0, b0, c0 = cell_coords(px - reach_r, py - reach_r, pz - reach_r, origin, inv_h, dims)
+        a1, b1, c1 = cell_coords(px + reach_r, py + reach_r, pz + reach_r, origin, inv_h, dims)
         cnt = 0
         mx = 0.0
         my = 0.0
@@ -94,36 +95,35 @@ def classify(x, v, radius, mass, cooldown, n, origin, inv_h, dims, start, order,
         sxy = 0.0
         sxz = 0.0
         syz = 0.0
-        for a in range(max(ci - 1, 0), min(ci + 2, dims[0])):
-            for b in range(max(cj - 1, 0), min(cj + 2, dims[1])):
-                base = (a * dims[1] + b) * dims[2]
-                for s in range(start[base + max(ck - 1, 0)], start[base + min(ck + 2, dims[2])]):
-                    j = order[s]
-                    for image in range(6):  # 0: the neighbour itself; 1-5: its mirror in a wall
-                        qx = x[j, 0]
-                        qy = x[j, 1]
-                        qz = x[j, 2]
-                        if image == 0:
-                            if j == i:
-                                continue
-                        else:
-                            axis = (image - 1) // 2
-                            side = (image - 1) % 2
-                            wall = lo[axis] if side == 0 else hi[axis]
-                            if axis == 2 and side == 1:
-                                continue  # no ceiling
-                            p_axis = px if axis == 0 else (py if axis == 1 else pz)
-                            if abs(p_axis - wall) > reach_r:
-                                continue
+        for image in range(6):  # 0: the neighbours themselves; 1-5: their mirrors in a nearby wall
+            axis = (image - 1) // 2
+            side = (image - 1) % 2
+            wall = 0.0
+            if image > 0:
+                if axis == 2 and side == 1:
+                    continue  # no ceiling
+                wall = lo[axis] if side == 0 else hi[axis]
+                p_axis = px if axis == 0 else (py if axis == 1 else pz)
+                if abs(p_axis - wall) > reach_r:
+                    continue
+            # the mirror images of the neighbours near a wall come from the same cells
+            for a in range(a0, a1 + 1):
+                for b in range(b0, b1 + 1):
+                    base = (a * dims[1] + b) * dims[2]
+                    for s in range(start[base + c0], start[base + c1 + 1]):
+                        j = order[s]
+                        if image == 0 and j == i:
+                            continue
+                        dx = x[j, 0] - px
+                        dy = x[j, 1] - py
+                        dz = x[j, 2] - pz
+                        if image > 0:
                             if axis == 0:
-                                qx = 2.0 * wall - qx
+                                dx = 2.0 * wall - x[j, 0] - px
                             elif axis == 1:
-                                qy = 2.0 * wall - qy
+                                dy = 2.0 * wall - x[j, 1] - py
                             else:
-                                qz = 2.0 * wall - qz
-                        dx = qx - px
-                        dy = qy - py
-                        dz = qz - pz
+                                dz = 2.0 * wall - x[j, 2] - pz
                         if dx * dx + dy * dy + dz * dz >= r2:
                             continue
                         cnt += 1
@@ -287,21 +287,22 @@ def _hold_around(c, x, radius, m, cand, touched, load, held_count, held_row, hel
 
 
 @njit()
-def _hold_new_overlaps(c, x, radius, origin, inv_h, dims, start, order, dead, second_child, held_count, held_row,
-                       held_dist):  # fmt: skip
+def _hold_new_overlaps(c, x, radius, origin, inv_h, dims, start, order, search, dead, second_child, held_count,
+                       held_row, held_dist):  # fmt: skip
     """Hold every overlap of the new particle ``c`` not held yet, found in the adaptivity grid.
 
-    The grid was sorted at the start of the pass (cells of at least 3 largest radii); changed
-    particles moved by at most one largest radius since, so two cells around ``c`` hold every
-    particle that can overlap it. Children appended in this pass are reached through
+    The grid was sorted at the start of the pass; changed particles moved by at most one
+    largest radius since, so the cells within ``search`` [m] (four largest radii) of ``c`` hold
+    every particle that can overlap it. Children appended in this pass are reached through
     ``second_child``. Returns the number of overlaps that found no free slot.
     """
     lost = 0
     ci, cj, ck = cell_coords(x[c, 0], x[c, 1], x[c, 2], origin, inv_h, dims)
-    for a in range(max(ci - 2, 0), min(ci + 3, dims[0])):
-        for b in range(max(cj - 2, 0), min(cj + 3, dims[1])):
+    span = int(math.ceil(search * inv_h))
+    for a in range(max(ci - span, 0), min(ci + span + 1, dims[0])):
+        for b in range(max(cj - span, 0), min(cj + span + 1, dims[1])):
             base = (a * dims[1] + b) * dims[2]
-            for slot in range(start[base + max(ck - 2, 0)], start[base + min(ck + 3, dims[2])]):
+            for slot in range(start[base + max(ck - span, 0)], start[base + min(ck + span + 1, dims[2])]):
                 q = order[slot]
                 for extra in range(2):
                     k = q if extra == 0 else second_child[q]
@@ -315,8 +316,8 @@ def _hold_new_overlaps(c, x, radius, origin, inv_h, dims, start, order, dead, se
 
 
 @njit()
-def hold_pushed(x, radius, n, pushed, origin, inv_h, dims, start, order, dead, second_child, held_count, held_row,
-                held_dist):  # fmt: skip
+def hold_pushed(x, radius, n, pushed, origin, inv_h, dims, start, order, search, dead, second_child, held_count,
+                held_row, held_dist):  # fmt: skip
     """Hold the new overlaps of every particle flagged in ``pushed`` (out of a collider).
 
     Returns the number of overlaps that found no free slot.
@@ -324,15 +325,15 @@ def hold_pushed(x, radius, n, pushed, origin, inv_h, dims, start, order, dead, s
     lost = 0
     for c in range(n):
         if pushed[c]:
-            lost += _hold_new_overlaps(c, x, radius, origin, inv_h, dims, start, order, dead, second_child, held_count,
-                                       held_row, held_dist)  # fmt: skip
+            lost += _hold_new_overlaps(c, x, radius, origin, inv_h, dims, start, order, search, dead, second_child,
+                                       held_count, held_row, held_dist)  # fmt: skip
     return lost
 
 
 @njit()
 def merge_pairs(x, v, v_held, mass, inv_mass, radius, level, cooldown, n, partner, base_mass, cooldown_time,
                 nbr, nbr_count, held_count, held_row, held_dist, held_wall, lo, hi, obstacles, origin, inv_h, dims,
-                start, order, dead, second_child, cand, touched, load, wall_touched, wall_load,
+                start, order, search, dead, second_child, cand, touched, load, wall_touched, wall_load,
                 removed):  # fmt: skip
     """Merge each pair (paper Eq. 1) into its lower index; returns (removed rows, unheld contacts).
 
@@ -374,8 +375,8 @@ def merge_pairs(x, v, v_held, mass, inv_mass, radius, level, cooldown, n, partne
         cooldown[i] = cooldown_time
         dead[j] = True
         lost += _hold_around(i, x, radius, m_near, cand, touched, load, held_count, held_row, held_dist)
-        lost += _hold_new_overlaps(i, x, radius, origin, inv_h, dims, start, order, dead, second_child, held_count,
-                                   held_row, held_dist)  # fmt: skip
+        lost += _hold_new_overlaps(i, x, radius, origin, inv_h, dims, start, order, search, dead, second_child,
+                                   held_count, held_row, held_dist)  # fmt: skip
         hold_walls(i, x, radius, held_wall, lo, hi, obstacles, wall_touched, wall_load)
         removed[k] = j
         k += 1
@@ -417,7 +418,7 @@ def compact(arrays3, arrays1, flags, level, held_count, held_row, held_dist, hel
 @njit()
 def split_particles(x, v, v_held, mass, inv_mass, radius, level, cooldown, flags, n, status, base_mass,
                     directions, cooldown_time, capacity, nbr, nbr_count, held_count, held_row, held_dist,
-                    held_wall, lo, hi, obstacles, origin, inv_h, dims, start, order, dead, second_child, cand,
+                    held_wall, lo, hi, obstacles, origin, inv_h, dims, start, order, search, dead, second_child, cand,
                     touched, load, wall_touched, wall_load):  # fmt: skip
     """Split every boundary particle heavier than the base mass in two (paper Eq. 2).
 
@@ -471,7 +472,7 @@ def split_particles(x, v, v_held, mass, inv_mass, radius, level, cooldown, flags
         lost += _hold_around(i, x, radius, m_near, cand, touched, load, held_count, held_row, held_dist)
         lost += _hold_around(c, x, radius, m_near, cand, touched, load, held_count, held_row, held_dist)
         for child in (i, c):
-            lost += _hold_new_overlaps(child, x, radius, origin, inv_h, dims, start, order, dead, second_child,
+            lost += _hold_new_overlaps(child, x, radius, origin, inv_h, dims, start, order, search, dead, second_child,
                                        held_count, held_row, held_dist)  # fmt: skip
         hold_walls(i, x, radius, held_wall, lo, hi, obstacles, wall_touched, wall_load)
         hold_walls(c, x, radius, held_wall, lo, hi, obstacles, wall_touched, wall_load)

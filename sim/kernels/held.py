@@ -30,7 +30,7 @@ from sim.kernels.geometry import boxes_sdf
 
 #: A neighbour counts as touching when its centre distance is below the rest distance times
 #: (1 + TOUCH_TOLERANCE); the same margin ends a held gap.
-TOUCH_TOLERANCE = 0.02
+TOUCH_TOLERANCE = 0.002
 
 
 @njit(inline="always")
@@ -219,3 +219,26 @@ def update_walls(x, radius, n, held_wall, lo, hi, obstacles):
                     held_wall[i, slot] = 0.0
             elif rest != 0.0:
                 held_wall[i, slot] = 0.0
+
+
+@pnjit()
+def attach_held(n, radius, nbr, nbr_count, count, row, dist, nbr_rest, in_list):
+    """Rest distance of every neighbour-list slot (held or r_i + r_j) and which holds are listed.
+
+    Run after every neighbour-list build and every change of the holds, so the solver reads a
+    contact's rest distance in O(1): ``nbr_rest`` (>= n, K) [m]; ``in_list`` (>= n, HELD_SLOTS)
+    marks the held contacts the list already covers (the solver handles the others apart).
+    """
+    cap = nbr.shape[1]
+    for i in prange(n):
+        for s in range(count[i]):
+            in_list[i, s] = False
+        for a in range(min(nbr_count[i], cap)):
+            j = nbr[i, a]
+            rest = radius[i] + radius[j]
+            for s in range(count[i]):
+                if row[i, s] == j:
+                    rest = dist[i, s]
+                    in_list[i, s] = True
+                    break
+            nbr_rest[i, a] = rest

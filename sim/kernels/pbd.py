@@ -12,7 +12,6 @@ from numba import prange
 
 from sim._jit import njit, pnjit
 from sim.kernels.geometry import boxes_sdf, rigid_sdf
-from sim.kernels.held import held_slot
 
 
 @pnjit()
@@ -107,21 +106,21 @@ def _contact(i, j, rest, px, py, pz, pos, ref, six, siy, siz, share, friction, m
 
 
 @njit(inline="always")
-def _particle_correction(i, pos, ref, radius, inv_mass, nbr, count, held_count, held_row, held_dist, friction,
-                         mu_s, mu_k, omega, first, pair_n, pair_t, held_n, held_t):  # fmt: skip
+def _particle_correction(i, pos, ref, radius, inv_mass, nbr, count, nbr_rest, held_count, held_row, held_dist,
+                         held_in_list, friction, mu_s, mu_k, omega, first, pair_n, pair_t, held_n,
+                         held_t):  # fmt: skip
     """Averaged, relaxed correction of particle ``i`` from its particle contacts (Jacobi).
 
     Constraints are evaluated at ``pos``; friction slips are measured from ``ref``. A contact
     counts once in the average, normal and friction together. ``pair_n`` / ``pair_t`` hold, per
     neighbour-list slot, the normal correction and the friction applied so far this substep;
-    ``held_n`` / ``held_t`` the same per held-contact slot. An ordinary contact keeps the centres
-    r_i + r_j apart; a held one (``held_*``, see ``sim.kernels.held``) its rest distance, whether
-    or not the pair is in the neighbour list.
+    ``held_n`` / ``held_t`` the same per held-contact slot. A listed contact keeps the centres
+    ``nbr_rest`` apart (r_i + r_j, or the held distance, see ``sim.kernels.held.attach_held``);
+    a held contact missing from the list (``held_in_list`` False) is solved from the held slots.
     """
     px = pos[i, 0]
     py = pos[i, 1]
     pz = pos[i, 2]
-    ri = radius[i]
     wi = inv_mass[i]
     six = px - ref[i, 0]
     siy = py - ref[i, 1]
@@ -132,15 +131,12 @@ def _particle_correction(i, pos, ref, radius, inv_mass, nbr, count, held_count, 
     nc = 0
     k = min(count[i], nbr.shape[1])
     reset = friction and first  # the accumulators start afresh every substep
-    n_held = held_count[i]
     for a in range(k):
         if reset:
             pair_n[i, a] = 0.0
             pair_t[i, a] = 0.0
         j = nbr[i, a]
-        if n_held > 0 and held_slot(i, j, held_count, held_row) >= 0:
-            continue  # solved below with its rest distance
-        active, dx, dy, dz, depth, applied = _contact(i, j, ri + radius[j], px, py, pz, pos, ref, six, siy, siz,
+        active, dx, dy, dz, depth, applied = _contact(i, j, nbr_rest[i, a], px, py, pz, pos, ref, six, siy, siz,
                                                       wi / (wi + inv_mass[j]), friction, mu_s, mu_k, pair_n[i, a],
                                                       pair_t[i, a])  # fmt: skip
         if active:
@@ -151,7 +147,9 @@ def _particle_correction(i, pos, ref, radius, inv_mass, nbr, count, held_count, 
             if friction:
                 pair_n[i, a] += depth
                 pair_t[i, a] += applied
-    for s in range(n_held):
+    for s in range(held_count[i]):
+        if held_in_list[i, s]:
+            continue
         if reset:
             held_n[i, s] = 0.0
             held_t[i, s] = 0.0
@@ -259,8 +257,9 @@ def _collide_point(i, px, py, pz, ri, ref, friction, first,
 
 
 @pnjit()
-def jacobi_pass(src, ref, n, radius, inv_mass, nbr, count, held_count, held_row, held_dist, friction, mu_s, mu_k,
-                omega, first, pair_n, pair_t, held_n, held_t, lo, hi, wall_mu_s, wall_mu_k, obstacles, held_wall,
+def jacobi_pass(src, ref, n, radius, inv_mass, nbr, count, nbr_rest, held_count, held_row, held_dist, held_in_list,
+                friction, mu_s, mu_k, omega, first, pair_n, pair_t, held_n, held_t, lo, hi, wall_mu_s, wall_mu_k,
+                obstacles, held_wall,
                 has_bucket, bucket_boxes, b_rot, b_trans, m_rot, m_trans, bucket_mu_s, bucket_mu_k,
                 wall_n, wall_t, stabilize, shifted, dst):  # fmt: skip
     """One Jacobi iteration: particle contacts (averaged), then colliders (in full), ``src -> dst``.
@@ -273,7 +272,8 @@ def jacobi_pass(src, ref, n, radius, inv_mass, nbr, count, held_count, held_row,
         ref: start-of-substep positions, friction slips are measured from them [m], (>= n, 3).
         n: number of live particles. radius [m], inv_mass [1/kg]: (>= n,).
         nbr, count: neighbour lists from ``build_neighbor_lists``.
-        held_count, held_row, held_dist: held contacts (``sim.kernels.held``).
+        nbr_rest: rest distance per neighbour slot [m], (>= n, K).
+        held_count, held_row, held_dist, held_in_list: held contacts (``sim.kernels.held``).
         friction: apply friction (False in pre-stabilization). mu_s, mu_k: particle friction.
         omega: relaxation factor. first: first friction pass of the substep (reset accumulators).
         pair_n, pair_t: per neighbour slot accumulators [m], (>= n, K).
@@ -292,9 +292,9 @@ def jacobi_pass(src, ref, n, radius, inv_mass, nbr, count, held_count, held_row,
         dst: output positions [m], (>= n, 3); must not alias ``src``.
     """
     for i in prange(n):
-        cx, cy, cz = _particle_correction(i, src, ref, radius, inv_mass, nbr, count, held_count, held_row, held_dist,
-                                          friction, mu_s, mu_k, omega, first, pair_n, pair_t, held_n,
-                                          held_t)  # fmt: skip
+        cx, cy, cz = _particle_correction(i, src, ref, radius, inv_mass, nbr, count, nbr_rest, held_count, held_row,
+                                          held_dist, held_in_list, friction, mu_s, mu_k, omega, first, pair_n,
+                                          pair_t, held_n, held_t)  # fmt: skip
         px, py, pz = _collide_point(
             i, src[i, 0] + cx, src[i, 1] + cy, src[i, 2] + cz, radius[i], ref, friction, first,
             lo, hi, wall_mu_s, wall_mu_k, obstacles, held_wall, has_bucket, bucket_boxes, b_rot, b_trans,

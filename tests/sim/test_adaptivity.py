@@ -29,7 +29,7 @@ def _lists_and_scratch(s):
     scratch = (np.zeros(cap, dtype=np.bool_), np.full(cap, -1, dtype=np.int64), np.zeros(width, dtype=np.int64),
                np.zeros(width, dtype=np.bool_), np.zeros(width))  # fmt: skip
     walls = (s.held_wall, np.full(3, -10.0), np.full(3, 10.0), np.zeros((0, 6)))
-    one_cell = (np.full(3, -10.0), 0.01, np.ones(3, dtype=np.int64), np.array([0, s.n]), np.arange(cap))
+    one_cell = (np.full(3, -10.0), 0.01, np.ones(3, dtype=np.int64), np.array([0, s.n]), np.arange(cap), 1.0)
     return (nbr, count, s.held_count, s.held_row, s.held_dist, *walls, *one_cell, *scratch, np.zeros(6, dtype=np.bool_),
             np.zeros(6))  # fmt: skip
 

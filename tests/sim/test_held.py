@@ -24,7 +24,7 @@ def test_held_overlap_only_opens_and_a_gap_ends_when_the_pair_parts():
     update_held(x, v, radius, 3, count, row, dist, 0.05)
     assert dist[0, 0] == 0.017
     x[1, 0] = 0.021  # opened past r_i + r_j: the hold ends on both sides
-    x[2, 1] = 0.0605  # the gap neighbour stays in touch (within the tolerance)
+    x[2, 1] = 0.06005  # the gap neighbour stays in touch (within the tolerance)
     update_held(x, v, radius, 3, count, row, dist, 0.05)
     assert count[1] == 0 and count[0] == 1 and row[0, 0] == 2 and dist[2, 0] == 0.06
     v[2, 0] = 0.06  # sliding away faster than the parting speed
