@@ -19,6 +19,8 @@ import numpy as np
 from sim.errors import SimulationError
 from sim.kernels.adaptivity import (
     BOUNDARY,
+    MERGEABLE,
+    NEUTRAL,
     classify,
     compact,
     hold_pushed,
@@ -80,6 +82,11 @@ class Adaptivity:
         cooldown = st.cooldown[:n]
         expired = np.any((cooldown > 0.0) & (cooldown <= p.frame_dt))
         np.subtract(cooldown, p.frame_dt, out=cooldown)
+        calm = st.calm[:n]
+        slow = np.einsum("ij,ij->i", st.v[:n], st.v[:n]) < p.adaptive_merge_speed**2
+        calm_before = calm < p.adaptive_calm_time
+        calm[:] = np.where(slow, calm + p.frame_dt, 0.0)
+        expired |= np.any(calm_before & (calm >= p.adaptive_calm_time))
         if not (self._changed or expired or s.bucket is not None or np.any(st.flags[:n] & FLAG_MOVED)):
             self.n_merges = self.n_splits = self.n_unheld = 0
             self.n_skipped += 1
@@ -98,6 +105,7 @@ class Adaptivity:
                  p.adaptive_merge_offset, p.adaptive_planar_ratio, p.adaptive_merge_speed, has_bucket,
                  s._bucket_boxes, b.rotation if has_bucket else s._eye, b.position if has_bucket else s._zero3,
                  p.adaptive_bucket_reach * p.radius, self.status)  # fmt: skip
+        self.status[:n][(self.status[:n] == MERGEABLE) & (calm < p.adaptive_calm_time)] = NEUTRAL
         nbr = (s.grid.nbr, s.grid.count)
         scratch = (self.dead, self.second_child, self.cand, self.touched, self.load)
         wall_scratch = (self.wall_touched, self.wall_load)
@@ -124,6 +132,7 @@ class Adaptivity:
             # the appended children take over the parent's frame-start ball (see ParticleState.r_frame)
             st.x_frame[n:new_n] = st.x_frame[:n][heavy]
             st.r_frame[n:new_n] = st.r_frame[:n][heavy]
+            st.calm[n:new_n] = st.calm[:n][heavy]
             self.n_splits = new_n - n
             self.n_unheld += lost
             st.n = n = new_n
@@ -157,8 +166,8 @@ class Adaptivity:
             st.flags[:n][pushed | (st.cooldown[:n] == p.adaptive_cooldown)] |= FLAG_MOVED
             if self.n_merges:
                 st.n = n = compact((st.x, st.v, st.v_held, st.x_frame), (st.mass, st.inv_mass, st.radius,
-                                   st.cooldown, st.r_frame), st.flags, st.level, *held, st.held_wall, n, self.removed,
-                                   self.n_merges)  # fmt: skip
+                                   st.cooldown, st.r_frame, st.calm), st.flags, st.level, *held, st.held_wall, n,
+                                   self.removed, self.n_merges)  # fmt: skip
         self._changed = bool(self.n_merges or self.n_splits)
         if not s._grid_dirty:  # the holds changed under valid lists (a rebuild attaches them itself)
             s.attach_held()

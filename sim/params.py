@@ -105,9 +105,9 @@ class SimParams:
     # --- adaptivity ---------------------------------------------------------------------------
     adaptive: bool = field(default=False)
     """Merge interior LR particles and split boundary ones every frame (fixed mode if False)."""
-    adaptive_max_mass: float = _f(4.0, 1.0, 64.0)
-    """Largest merged mass, in base masses (2: one merge level, as in the paper; the default 4
-    allows two, which more than halves the LR count in the paper's scenes)."""
+    adaptive_max_mass: float = _f(8.0, 1.0, 64.0)
+    """Largest merged mass, in base masses (2: one merge level, as in the paper; the default 8
+    allows three, which more than halves the LR count of the paper's scenes once they rest)."""
     adaptive_split_offset: float = _f(0.6, 0.0, 10.0)
     """A particle whose neighbour centre is farther than this many radii is boundary (split)."""
     adaptive_merge_offset: float = _f(0.35, 0.0, 10.0)
@@ -123,6 +123,9 @@ class SimParams:
     adaptive_merge_room: float = _f(0.0, 0.0, 1e3)
     """If positive, a pair merges only if the merged sphere overlaps every other neighbour of
     the pair by at most this many base radii (0: no limit)."""
+    adaptive_calm_time: float = _f(0.3, 0.0, 100.0)
+    """Only particles slower than ``adaptive_merge_speed`` for this long merge [s]: sand that has
+    just stopped (a column about to collapse, a heap still settling) is left alone."""
     adaptive_cooldown: float = _f(0.3, 0.0, 100.0)
     """Time a merged or split particle must wait before it changes again [s]."""
 

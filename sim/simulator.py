@@ -244,7 +244,7 @@ class Simulator:
         self.grid.sort(positions, n)
         permute_particles(self.grid.order, n, s.correction, self._tmp1, s.x, s.x_prev, s.x_pred, s.v,
                           s.v_held, s.mass, s.inv_mass, s.radius, s.flags, s.level, s.cooldown, s.x_frame,
-                          s.r_frame)  # fmt: skip
+                          s.r_frame, s.calm)  # fmt: skip
         permute_held(self.grid.order, n, self._tmp1, s.held_count, s.held_row, s.held_dist, s.held_wall,
                      self._held_count_tmp,
                      self._held_row_tmp, self._held_dist_tmp)  # fmt: skip

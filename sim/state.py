@@ -35,6 +35,8 @@ class ParticleState:
         level: resolution level (0 base, 1 merged once, ...), shape (capacity,), int8.
         cooldown: time left before the particle may merge or split again [s], shape (capacity,),
             float64.
+        calm: how long the particle has been slower than ``SimParams.adaptive_merge_speed`` [s],
+            shape (capacity,), float64 (counted by the adaptivity passes).
         held_count: number of held contacts, shape (capacity,), int64 (see ``sim.kernels.held``).
         held_row: their partner rows, shape (capacity, HELD_SLOTS), int64.
         held_dist: their rest distances [m], shape (capacity, HELD_SLOTS), float64.
@@ -50,7 +52,7 @@ class ParticleState:
     """
 
     FIELDS = ("x", "x_prev", "x_pred", "v", "v_held", "mass", "inv_mass", "radius", "flags", "level", "cooldown",
-              "held_count", "held_row", "held_dist", "held_wall")
+              "calm", "held_count", "held_row", "held_dist", "held_wall")
 
     def __init__(self, capacity: int) -> None:
         if isinstance(capacity, bool) or not isinstance(capacity, (int, np.integer)) or capacity < 1:
@@ -69,6 +71,7 @@ class ParticleState:
         self.flags = np.zeros(capacity, dtype=np.int32)
         self.level = np.zeros(capacity, dtype=np.int8)
         self.cooldown = np.zeros(capacity)
+        self.calm = np.zeros(capacity)
         self.held_count = np.zeros(capacity, dtype=np.int64)
         self.held_row = np.zeros((capacity, HELD_SLOTS), dtype=np.int64)
         self.held_dist = np.zeros((capacity, HELD_SLOTS))
@@ -118,6 +121,7 @@ class ParticleState:
         self.flags[s] = 0
         self.level[s] = 0
         self.cooldown[s] = 0.0
+        self.calm[s] = 0.0
         self.held_count[s] = 0
         self.held_wall[s] = 0.0
         self.n += k

@@ -347,7 +347,7 @@ def update_velocities(x_pred, x_prev, n, dt, max_speed, sleep_speed, bucket_cont
     guarantees that no particle ends the substep inside a collider.
 
     Sleeping: a particle slower than ``sleep_speed`` that the bucket did not touch this substep
-    stays at its start position with ``v = 0``, and its computed velocity is held back in
+    stays at its start position (pushed out of the colliders if it was in one) with ``v = 0``, and its computed velocity is held back in
     ``v_held`` (added again by the next :func:`predict`). A particle the contacts hold (resting
     or slightly creeping) keeps a small, bounded held velocity and does not drift; one that
     really accelerates (sliding, falling) builds up speed over the substeps and wakes up once
@@ -377,9 +377,15 @@ def update_velocities(x_pred, x_prev, n, dt, max_speed, sleep_speed, bucket_cont
             v_held[i, 0] = vx
             v_held[i, 1] = vy
             v_held[i, 2] = vz
+            # back to the start position, itself kept out of the colliders
+            px, py, pz = _project_point(i, x_prev[i, 0], x_prev[i, 1], x_prev[i, 2], radius[i], lo, hi, obstacles,
+                                        held_wall, has_bucket, bucket_boxes, b_rot, b_trans, wall_n,
+                                        wall_t)  # fmt: skip
+            x_pred[i, 0] = px
+            x_pred[i, 1] = py
+            x_pred[i, 2] = pz
             for a in range(3):
                 v[i, a] = 0.0
-                x_pred[i, a] = x_prev[i, a]
         else:
             if speed > max_speed:
                 s = max_speed / speed

@@ -118,8 +118,11 @@ def test_settled_pile_stays_settled_when_adaptivity_starts():
     s.step(150)
     angle0, n0 = sim.scenes.repose_angle(s), s.lr.n
     s.adaptivity = adaptivity
-    s.step(1)
-    assert s.stats()["n_merges"] > 0.2 * n0
+    merges = 0
+    for _ in range(30):  # the calm time runs first, then most of the pile merges at once
+        s.step(1)
+        merges += s.stats()["n_merges"]
+    assert merges > 0.2 * n0
     energy = []
     for _ in range(150):
         s.step(1)
@@ -127,6 +130,21 @@ def test_settled_pile_stays_settled_when_adaptivity_starts():
     assert np.median(energy[-60:]) < s.mean_kinetic_energy_threshold(0.01)
     assert abs(sim.scenes.repose_angle(s) - angle0) < 3.0
     assert s.lr.n < 0.6 * n0
+
+
+def test_only_sand_calm_for_the_calm_time_merges():
+    """The piling column stands still at first, then collapses: nothing merges before the calm time."""
+    s = sim.scenes.build("piling", adaptive=True, scale=0.2, hr_per_lr=0)
+    calm_frames = int(s.params.adaptive_calm_time / s.params.frame_dt)
+    for _ in range(calm_frames - 1):
+        s.step(1)
+        assert s.stats()["n_merges"] == 0
+    assert np.all(s.state.calm[: s.lr.n] < s.params.adaptive_calm_time)
+    merged = 0
+    for _ in range(60):
+        s.step(1)
+        merged += s.stats()["n_merges"]
+    assert merged > 0
 
 
 def test_adaptive_mode_is_deterministic_across_threads(threads):

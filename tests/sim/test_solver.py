@@ -72,8 +72,10 @@ def test_friction_block_stays_below_and_slides_above_atan_mu():
     assert slide > 0.2  # metres in one second: clearly sliding
 
 
-def test_no_particle_leaves_the_container_or_sinks_in_the_floor():
-    s = sim.scenes.build("compact_box", scale=0.1)
+@pytest.mark.parametrize("name", sim.scenes.NAMES)
+def test_no_particle_leaves_the_container_or_sinks_in_the_floor(name):
+    """Also particles asleep from the start (the piling column) stay out of the floor."""
+    s = sim.scenes.build(name, scale=0.2, hr_per_lr=0)
     m0, n0 = s.stats()["total_mass"], s.lr.n
     for _ in range(40):
         s.step(1)
