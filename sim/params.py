@@ -108,10 +108,12 @@ class SimParams:
     adaptive_max_mass: float = _f(8.0, 1.0, 64.0)
     """Largest merged mass, in base masses (2: one merge level, as in the paper; the default 8
     allows three, which more than halves the LR count of the paper's scenes once they rest)."""
-    adaptive_split_offset: float = _f(0.6, 0.0, 10.0)
-    """A particle whose neighbour centre is farther than this many radii is boundary (split)."""
-    adaptive_merge_offset: float = _f(0.35, 0.0, 10.0)
-    """Only particles whose neighbour centre is closer than this many radii may merge."""
+    adaptive_split_offset: float = _f(0.22, 0.0, 1.0)
+    """A particle whose neighbours' solid-angle-weighted mean direction is longer than this is
+    boundary (split): 0 when material surrounds it, about 0.3 on a flat free surface (see
+    :func:`sim.kernels.adaptivity.classify`)."""
+    adaptive_merge_offset: float = _f(0.12, 0.0, 1.0)
+    """Only particles whose neighbours' mean direction (as above) is shorter than this merge."""
     adaptive_planar_ratio: float = _f(0.08, 0.0, 1.0)
     """Neighbourhoods flatter than this eigenvalue ratio are thin layers (boundary)."""
     adaptive_isolated: int = _i(3, 0, 100)

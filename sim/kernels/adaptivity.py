@@ -51,28 +51,32 @@ def _smallest_eigen_ratio(cxx, cyy, czz, cxy, cxz, cyz):
 
 
 @pnjit()
-def classify(x, v, radius, mass, cooldown, n, origin, inv_h, dims, start, order, reach, lo, hi,
+def classify(x, v, radius, mass, cooldown, n, origin, inv_h, dims, start, order, reach, shell, r_max, lo, hi,
              n_isolated, split_offset, merge_offset, planar_ratio, merge_speed,
              has_bucket, bucket_boxes, b_rot, b_trans, bucket_reach, status):  # fmt: skip
     """Classify every LR particle as boundary, neutral or mergeable.
 
     A particle is *boundary* if (a) it has at most ``n_isolated`` neighbours within ``reach``
-    times its radius,
-    (b) the unweighted centre of its neighbours is more than ``split_offset`` radii away from it
-    (near the free surface), (c) its neighbourhood is flat (smallest / largest eigenvalue of the
-    neighbour covariance below ``planar_ratio``: a thin layer), or (d) it is within
-    ``bucket_reach`` of the bucket. The floor and the container walls continue the material:
-    neighbours are mirrored across a wall within that reach, so a particle resting on the floor
-    is not a surface particle. A non-boundary particle is *mergeable* if its centre offset is
-    below ``merge_offset`` (hysteresis), it is slower than ``merge_speed`` and its cool-down is
-    over; otherwise it is *neutral*.
+    times its radius, (b) it is near the free surface: the mean direction to the neighbours
+    whose surface is within ``shell`` of its own, each weighted by the solid angle it covers,
+    has a length above ``split_offset`` (0 when material surrounds it, about 0.3 on a flat top
+    face; the solid angle makes a small particle next to big ones look surrounded, which the
+    plain centre of its neighbours does not), (c) its neighbourhood is flat (smallest / largest
+    eigenvalue of the neighbour covariance below ``planar_ratio``: a thin layer), or (d) it is
+    within ``bucket_reach`` of the bucket. The floor and the container walls continue the
+    material: neighbours are mirrored across a wall, so a particle resting on them is not a
+    surface particle. A non-boundary particle is *mergeable* if that length is below
+    ``merge_offset`` (hysteresis), it is slower than ``merge_speed`` and its cool-down is over;
+    otherwise it is *neutral*.
 
     Args:
         x, v, radius, mass, cooldown: LR state (>= n rows).
         origin, inv_h, dims, start, order: an LR grid sorted on ``x`` (any cell size; each
             particle scans the cells its reach spans).
         reach: neighbourhood radius in the particle's radii (it grows with merges, so a merged
-            particle sees as many neighbours as a base one). lo, hi: container corners [m].
+            particle sees as many neighbours as a base one). shell: surface gap of the
+            neighbours that count for (b) [m]. r_max: largest radius [m]. lo, hi: container
+            corners [m].
         n_isolated, split_offset, merge_offset, planar_ratio, merge_speed: thresholds.
         has_bucket, bucket_boxes, b_rot, b_trans: the bucket. bucket_reach: [m].
         status: output, (>= n,) int8: BOUNDARY, NEUTRAL or MERGEABLE.
@@ -80,11 +84,16 @@ def classify(x, v, radius, mass, cooldown, n, origin, inv_h, dims, start, order,
     for i in prange(n):
         reach_r = reach * radius[i]
         r2 = reach_r * reach_r
+        box = max(reach_r, radius[i] + r_max + shell)
         px = x[i, 0]
         py = x[i, 1]
         pz = x[i, 2]
-        a0, b0, c0 = cell_coords(px - reach_r, py - reach_r, pz - reach_r, origin, inv_h, dims)
-        a1, b1, c1 = cell_coords(px + reach_r, py + reach_r, pz + reach_r, origin, inv_h, dims)
+        a0, b0, c0 = cell_coords(px - box, py - box, pz - box, origin, inv_h, dims)
+        a1, b1, c1 = cell_coords(px + box, py + box, pz + box, origin, inv_h, dims)
+        wx = 0.0
+        wy = 0.0
+        wz = 0.0
+        wsum = 0.0
         cnt = 0
         mx = 0.0
         my = 0.0
@@ -104,7 +113,7 @@ def classify(x, v, radius, mass, cooldown, n, origin, inv_h, dims, start, order,
                     continue  # no ceiling
                 wall = lo[axis] if side == 0 else hi[axis]
                 p_axis = px if axis == 0 else (py if axis == 1 else pz)
-                if abs(p_axis - wall) > reach_r:
+                if abs(p_axis - wall) > box:
                     continue
             # the mirror images of the neighbours near a wall come from the same cells
             for a in range(a0, a1 + 1):
@@ -124,7 +133,16 @@ def classify(x, v, radius, mass, cooldown, n, origin, inv_h, dims, start, order,
                                 dy = 2.0 * wall - x[j, 1] - py
                             else:
                                 dz = 2.0 * wall - x[j, 2] - pz
-                        if dx * dx + dy * dy + dz * dz >= r2:
+                        d2 = dx * dx + dy * dy + dz * dz
+                        d = math.sqrt(d2)
+                        if d - radius[i] - radius[j] < shell and d > 0.0:
+                            sin_t = min(radius[j] / d, 1.0)
+                            omega = 1.0 - math.sqrt(1.0 - sin_t * sin_t)  # solid angle / 2 pi
+                            wx += omega * dx / d
+                            wy += omega * dy / d
+                            wz += omega * dz / d
+                            wsum += omega
+                        if d2 >= r2:
                             continue
                         cnt += 1
                         mx += dx
@@ -142,7 +160,7 @@ def classify(x, v, radius, mass, cooldown, n, origin, inv_h, dims, start, order,
             mx *= inv
             my *= inv
             mz *= inv
-            offset = math.sqrt(mx * mx + my * my + mz * mz) / radius[i]
+            offset = math.sqrt(wx * wx + wy * wy + wz * wz) / wsum if wsum > 0.0 else 1.0
             ratio = _smallest_eigen_ratio(sxx * inv - mx * mx, syy * inv - my * my, szz * inv - mz * mz,
                                           sxy * inv - mx * my, sxz * inv - mx * mz, syz * inv - my * mz)  # fmt: skip
             if offset <= split_offset and ratio >= planar_ratio:

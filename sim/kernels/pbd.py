@@ -347,10 +347,10 @@ def update_velocities(x_pred, x_prev, n, dt, max_speed, sleep_speed, bucket_cont
     guarantees that no particle ends the substep inside a collider.
 
     Sleeping: a particle slower than ``sleep_speed`` that the bucket did not touch this substep
-    stays at its start position (pushed out of the colliders if it was in one) with ``v = 0``, and its computed velocity is held back in
-    ``v_held`` (added again by the next :func:`predict`). A particle the contacts hold (resting
-    or slightly creeping) keeps a small, bounded held velocity and does not drift; one that
-    really accelerates (sliding, falling) builds up speed over the substeps and wakes up once
+    stays at its start position (pushed out of the colliders if it was in one) with ``v = 0``,
+    and its computed velocity is held back in ``v_held`` (added again by the next
+    :func:`predict`). A particle the contacts hold (resting or slightly creeping) keeps a small,
+    bounded held velocity and does not drift; one that really accelerates (sliding, falling) builds up speed over the substeps and wakes up once
     past the threshold.
 
     Args:
