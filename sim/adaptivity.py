@@ -102,9 +102,9 @@ class Adaptivity:
         has_bucket = b is not None
         classify(st.x, st.v, st.radius, st.mass, st.cooldown, n, g.origin, g.inv_h, g.dims, g.start, g.order,
                  self.reach, 2.0 * p.radius, s.max_radius, s.domain_lo, s.domain_hi, p.adaptive_isolated,
-                 p.adaptive_split_offset, p.adaptive_merge_offset, p.adaptive_planar_ratio, p.adaptive_merge_speed, has_bucket,
-                 s._bucket_boxes, b.rotation if has_bucket else s._eye, b.position if has_bucket else s._zero3,
-                 p.adaptive_bucket_reach * p.radius, self.status)  # fmt: skip
+                 p.adaptive_split_offset, p.adaptive_merge_offset, p.adaptive_planar_ratio, p.adaptive_merge_speed,
+                 has_bucket, s._bucket_boxes, b.rotation if has_bucket else s._eye,
+                 b.position if has_bucket else s._zero3, p.adaptive_bucket_reach * p.radius, self.status)  # fmt: skip
         self.status[:n][(self.status[:n] == MERGEABLE) & (calm < p.adaptive_calm_time)] = NEUTRAL
         nbr = (s.grid.nbr, s.grid.count)
         scratch = (self.dead, self.second_child, self.cand, self.touched, self.load)

@@ -350,8 +350,8 @@ def update_velocities(x_pred, x_prev, n, dt, max_speed, sleep_speed, bucket_cont
     stays at its start position (pushed out of the colliders if it was in one) with ``v = 0``,
     and its computed velocity is held back in ``v_held`` (added again by the next
     :func:`predict`). A particle the contacts hold (resting or slightly creeping) keeps a small,
-    bounded held velocity and does not drift; one that really accelerates (sliding, falling) builds up speed over the substeps and wakes up once
-    past the threshold.
+    bounded held velocity and does not drift; one that really accelerates (sliding, falling)
+    builds up speed over the substeps and wakes up once past the threshold.
 
     Args:
         bucket_contact: per particle, the bucket's normal correction this substep [m], (>= n,);
