@@ -134,8 +134,9 @@ def classify(x, v, radius, mass, cooldown, n, origin, inv_h, dims, start, order,
                             else:
                                 dz = 2.0 * wall - x[j, 2] - pz
                         d2 = dx * dx + dy * dy + dz * dz
-                        d = math.sqrt(d2)
-                        if d - radius[i] - radius[j] < shell and d > 0.0:
+                        near = radius[i] + radius[j] + shell
+                        if d2 < near * near and d2 > 0.0:
+                            d = math.sqrt(d2)
                             sin_t = min(radius[j] / d, 1.0)
                             omega = 1.0 - math.sqrt(1.0 - sin_t * sin_t)  # solid angle / 2 pi
                             wx += omega * dx / d
