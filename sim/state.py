@@ -12,7 +12,7 @@ FLAG_MOVED = np.int32(4)
 FIELD_SUPPORT = 3.0
 
 #: Held contacts per particle (see ``sim.kernels.held``).
-HELD_SLOTS = 24
+HELD_SLOTS = 40
 
 
 class ParticleState:
