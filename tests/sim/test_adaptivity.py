@@ -176,3 +176,24 @@ def test_merge_room_limit_keeps_crowded_pairs_apart():
             total += s.adaptivity.n_merges
         merges[room] = total
     assert merges[0.0] > 10 * max(merges[0.05], 1)
+
+
+def test_merges_and_splits_move_no_neighbour():
+    """Weightless close-packed block at rest: a merged sphere overlaps the pair's common
+    neighbours by half a radius, but every contact it touches is held, so nothing moves."""
+    p = sim.SimParams(gravity=0.0, adaptive=True, adaptive_calm_time=0.0, hr_per_lr=0)
+    r = p.radius
+    s = sim.Simulator(p, domain_lo=np.zeros(3), domain_hi=np.full(3, 1.0), capacity=1200)
+    cells = np.stack(np.meshgrid(*[np.arange(5)] * 3, indexing="ij"), -1).reshape(-1, 1, 3)
+    basis = np.array([[0, 0, 0], [0.5, 0.5, 0], [0.5, 0, 0.5], [0, 0.5, 0.5]])
+    s.add_particles(0.3 + 2.0 * np.sqrt(2.0) * r * (cells + basis).reshape(-1, 3))  # fcc, touching
+    before = {tuple(np.round(x, 12)) for x in s.lr.x}
+    merges = 0
+    for _ in range(20):
+        s.step(1)
+        merges += s.stats()["n_merges"]
+        assert s.kinetic_energy() == 0.0
+    assert merges > 10
+    unchanged = s.state.level[: s.lr.n] == 0
+    after = {tuple(np.round(x, 12)) for x in s.lr.x[unchanged]}
+    assert after <= before  # every base particle left is exactly where it started
