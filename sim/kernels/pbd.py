@@ -64,19 +64,23 @@ def _friction(sx, sy, sz, nx, ny, nz, normal_sum, friction_sum, mu_s, mu_k):
 
 
 @njit(inline="always")
-def _contact(i, j, rest, px, py, pz, pos, ref, six, siy, siz, share, friction, mu_s, mu_k, normal_sum,
-             friction_sum):  # fmt: skip
+def _contact(i, j, rest, px, py, pz, pos, ref, six, siy, siz, wi, inv_mass, friction, mu_s, mu_k, reset, acc_n,
+             acc_t, slot):  # fmt: skip
     """One particle contact of ``i`` with ``j`` at rest distance ``rest`` [m].
 
-    Returns (active, cx, cy, cz, depth, applied): the correction before averaging, the normal
-    depth and the friction length to add to the contact's accumulators.
+    ``acc_n[i, slot]`` / ``acc_t[i, slot]`` accumulate the contact's normal correction and
+    friction over the substep (reset with ``reset``). Returns (active, cx, cy, cz): the
+    correction before averaging.
     """
+    if reset:
+        acc_n[i, slot] = 0.0
+        acc_t[i, slot] = 0.0
     dx = px - pos[j, 0]
     dy = py - pos[j, 1]
     dz = pz - pos[j, 2]
     d2 = dx * dx + dy * dy + dz * dz
     if d2 >= rest * rest:
-        return False, 0.0, 0.0, 0.0, 0.0, 0.0
+        return False, 0.0, 0.0, 0.0
     if d2 > 0.0:
         dist = math.sqrt(d2)
         nx = dx / dist
@@ -88,21 +92,23 @@ def _contact(i, j, rest, px, py, pz, pos, ref, six, siy, siz, share, friction, m
         ny = 0.0
         nz = 1.0 if i > j else -1.0
     depth = rest - dist
+    share = wi / (wi + inv_mass[j])
     cx = share * depth * nx
     cy = share * depth * ny
     cz = share * depth * nz
-    applied = 0.0
     if friction:
+        acc_n[i, slot] += depth
         fx, fy, fz, applied = _friction(
             six - (pos[j, 0] - ref[j, 0]),
             siy - (pos[j, 1] - ref[j, 1]),
             siz - (pos[j, 2] - ref[j, 2]),
-            nx, ny, nz, normal_sum + depth, friction_sum, mu_s, mu_k,
+            nx, ny, nz, acc_n[i, slot], acc_t[i, slot], mu_s, mu_k,
         )  # fmt: skip
+        acc_t[i, slot] += applied
         cx += share * fx
         cy += share * fy
         cz += share * fz
-    return True, cx, cy, cz, depth, applied
+    return True, cx, cy, cz
 
 
 @njit(inline="always")
@@ -129,42 +135,25 @@ def _particle_correction(i, pos, ref, radius, inv_mass, nbr, count, nbr_rest, he
     cy = 0.0
     cz = 0.0
     nc = 0
-    k = min(count[i], nbr.shape[1])
     reset = friction and first  # the accumulators start afresh every substep
-    for a in range(k):
-        if reset:
-            pair_n[i, a] = 0.0
-            pair_t[i, a] = 0.0
-        j = nbr[i, a]
-        active, dx, dy, dz, depth, applied = _contact(i, j, nbr_rest[i, a], px, py, pz, pos, ref, six, siy, siz,
-                                                      wi / (wi + inv_mass[j]), friction, mu_s, mu_k, pair_n[i, a],
-                                                      pair_t[i, a])  # fmt: skip
+    for a in range(min(count[i], nbr.shape[1])):
+        active, dx, dy, dz = _contact(i, nbr[i, a], nbr_rest[i, a], px, py, pz, pos, ref, six, siy, siz, wi, inv_mass,
+                                      friction, mu_s, mu_k, reset, pair_n, pair_t, a)  # fmt: skip
         if active:
             cx += dx
             cy += dy
             cz += dz
             nc += 1
-            if friction:
-                pair_n[i, a] += depth
-                pair_t[i, a] += applied
-    for s in range(held_count[i]):
-        if held_in_list[i, s]:
+    for h in range(held_count[i]):
+        if held_in_list[i, h]:
             continue
-        if reset:
-            held_n[i, s] = 0.0
-            held_t[i, s] = 0.0
-        j = held_row[i, s]
-        active, dx, dy, dz, depth, applied = _contact(i, j, held_dist[i, s], px, py, pz, pos, ref, six, siy, siz,
-                                                      wi / (wi + inv_mass[j]), friction, mu_s, mu_k, held_n[i, s],
-                                                      held_t[i, s])  # fmt: skip
+        active, dx, dy, dz = _contact(i, held_row[i, h], held_dist[i, h], px, py, pz, pos, ref, six, siy, siz, wi,
+                                      inv_mass, friction, mu_s, mu_k, reset, held_n, held_t, h)  # fmt: skip
         if active:
             cx += dx
             cy += dy
             cz += dz
             nc += 1
-            if friction:
-                held_n[i, s] += depth
-                held_t[i, s] += applied
     if nc == 0:
         return 0.0, 0.0, 0.0
     s = omega / nc
