@@ -39,7 +39,7 @@ class Adaptivity:
     Attributes:
         n_merges: merges in the last pass. n_splits: splits in the last pass.
         n_unheld: contacts of the last pass's changes that found no free held-contact slot (they
-            are solved as ordinary contacts).
+            are solved as ordinary contacts). n_skipped: passes skipped so far (see :meth:`apply`).
         status: classification of the last pass per LR row (see ``sim.kernels.adaptivity``).
     """
 
