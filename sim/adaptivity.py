@@ -109,8 +109,8 @@ class Adaptivity:
         nbr = (s.grid.nbr, s.grid.count)
         scratch = (self.dead, self.second_child, self.cand, self.touched, self.load)
         wall_scratch = (self.wall_touched, self.wall_load)
-        self.dead[: st.capacity] = False
-        self.second_child[: st.capacity] = -1
+        self.dead[:n] = False  # appended children set their own rows
+        self.second_child[:n] = -1
         self.n_unheld = 0
         # split first: children are appended, so the neighbour lists of the old rows stay valid
         heavy = (self.status[:n] == BOUNDARY) & (st.mass[:n] > p.base_mass * 1.0000001) & (st.cooldown[:n] <= 0)

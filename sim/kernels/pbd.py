@@ -112,7 +112,7 @@ def _contact(i, j, rest, px, py, pz, pos, ref, six, siy, siz, wi, inv_mass, fric
 
 
 @njit(inline="always")
-def _particle_correction(i, pos, ref, radius, inv_mass, nbr, count, nbr_rest, held_count, held_row, held_dist,
+def _particle_correction(i, pos, ref, inv_mass, nbr, count, nbr_rest, held_count, held_row, held_dist,
                          held_in_list, friction, mu_s, mu_k, omega, first, pair_n, pair_t, held_n,
                          held_t):  # fmt: skip
     """Averaged, relaxed correction of particle ``i`` from its particle contacts (Jacobi).
@@ -281,7 +281,7 @@ def jacobi_pass(src, ref, n, radius, inv_mass, nbr, count, nbr_rest, held_count,
         dst: output positions [m], (>= n, 3); must not alias ``src``.
     """
     for i in prange(n):
-        cx, cy, cz = _particle_correction(i, src, ref, radius, inv_mass, nbr, count, nbr_rest, held_count, held_row,
+        cx, cy, cz = _particle_correction(i, src, ref, inv_mass, nbr, count, nbr_rest, held_count, held_row,
                                           held_dist, held_in_list, friction, mu_s, mu_k, omega, first, pair_n,
                                           pair_t, held_n, held_t)  # fmt: skip
         px, py, pz = _collide_point(
