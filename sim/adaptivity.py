@@ -22,10 +22,12 @@ from sim.kernels.adaptivity import (
     MERGEABLE,
     NEUTRAL,
     classify,
+    column_extent,
     compact,
     hold_pushed,
     merge_pairs,
     pair_for_merge,
+    seed_cells,
     split_particles,
 )
 from sim.kernels.held import tighten_held, update_held, update_walls
@@ -50,6 +52,12 @@ class Adaptivity:
         self.reach = 3.0  # classification neighbourhood, in each particle's radii
         self.grid = NeighborGrid(sim.domain_lo, sim.domain_hi, self.reach * p.radius, cap, 8)
         self.search = 4.0 * sim.max_radius  # how far a changed particle's new overlaps may lie
+        self.column = p.radius  # side of the columns of the surface depth test [m]
+        extent = np.asarray(sim.domain_hi) - np.asarray(sim.domain_lo)
+        self.tops = np.zeros(tuple(np.maximum(np.ceil(extent[:2] / self.column).astype(int), 1)))
+        self.bottoms = np.zeros_like(self.tops)
+        self.seed = np.ones(self.grid.n_cells, dtype=np.uint8)  # cells changed since the last pass
+        self.n_classified = 0
         self.status = np.zeros(cap, dtype=np.int8)
         self.partner = np.zeros(cap, dtype=np.int64)
         self.removed = np.zeros(cap, dtype=np.int64)
@@ -98,13 +106,22 @@ class Adaptivity:
         g = self.grid
         g.sort(st.x, n)
         cells = (g.origin, g.inv_h, g.dims, g.start, g.order, self.search)
+        seed = (g.origin, g.inv_h, g.dims, self.seed)
+        moved = (st.flags[:n] & FLAG_MOVED) != 0
+        seed_cells(st.x_frame, n, moved, *seed)
+        seed_cells(st.x, n, moved, *seed)
+        column_extent(st.x, st.radius, n, s.domain_lo, self.column, self.tops, self.bottoms)
         b = s.bucket
         has_bucket = b is not None
-        classify(st.x, st.v, st.radius, st.mass, st.cooldown, n, g.origin, g.inv_h, g.dims, g.start, g.order,
-                 self.reach, 2.0 * p.radius, s.max_radius, s.domain_lo, s.domain_hi, p.adaptive_isolated,
-                 p.adaptive_split_offset, p.adaptive_merge_offset, p.adaptive_planar_ratio, p.adaptive_merge_speed,
-                 has_bucket, s._bucket_boxes, b.rotation if has_bucket else s._eye,
-                 b.position if has_bucket else s._zero3, p.adaptive_bucket_reach * p.radius, self.status)  # fmt: skip
+        self.n_classified = classify(
+            st.x, st.v, st.radius, st.cooldown, n, g.origin, g.inv_h, g.dims, g.start, g.order, self.seed,
+            self.reach, 2.0 * p.radius, s.max_radius, s.domain_lo, s.domain_hi, self.tops, self.bottoms, self.column,
+            p.adaptive_surface_depth * p.radius, p.adaptive_isolated,
+            p.adaptive_split_offset, p.adaptive_merge_offset, p.adaptive_planar_ratio, p.adaptive_merge_speed,
+            has_bucket, s._bucket_boxes, b.rotation if has_bucket else s._eye,
+            b.position if has_bucket else s._zero3, p.adaptive_bucket_reach * p.radius, st.surface, self.status,
+        )  # fmt: skip
+        self.seed[:] = 0
         self.status[:n][(self.status[:n] == MERGEABLE) & (calm < p.adaptive_calm_time)] = NEUTRAL
         nbr = (s.grid.nbr, s.grid.count)
         scratch = (self.dead, self.second_child, self.cand, self.touched, self.load)
@@ -117,6 +134,7 @@ class Adaptivity:
         k = int(heavy.sum())
         self.n_splits = 0
         if k:
+            seed_cells(st.x, n, heavy, *seed)  # the parents' places
             u = s.rng.standard_normal((k, 3))
             u /= np.linalg.norm(u, axis=1, keepdims=True)
             self.directions[:n][heavy] = u
@@ -145,6 +163,7 @@ class Adaptivity:
             # the merged row's frame-start support ball grows to hold its partner's
             first = np.flatnonzero(self.partner[:n] > np.arange(n))
             second = self.partner[first]
+            seed_cells(st.x, n, self.partner[:n] >= 0, *seed)  # the pairs' places
             gap = np.linalg.norm(st.x_frame[first] - st.x_frame[second], axis=1)
             st.r_frame[first] = np.maximum(st.r_frame[first], st.r_frame[second] + gap / FIELD_SUPPORT)
             k, lost = merge_pairs(st.x, st.v, st.v_held, st.mass, st.inv_mass, st.radius, st.level, st.cooldown, n,
@@ -163,11 +182,19 @@ class Adaptivity:
             self.n_unheld += hold_pushed(st.x, st.radius, n, pushed, *cells, self.dead, self.second_child, *held)
             # grains near new or moved particles must be updated (the frame-start balls cover the
             # places of the removed partners and split parents)
-            st.flags[:n][pushed | (st.cooldown[:n] == p.adaptive_cooldown)] |= FLAG_MOVED
+            changed = pushed | (st.cooldown[:n] == p.adaptive_cooldown)
+            st.flags[:n][changed] |= FLAG_MOVED
+            seed_cells(before, n, pushed, *seed)
+            seed_cells(st.x, n, changed & ~self.dead[:n], *seed)  # the next pass looks around them
             if self.n_merges:
                 st.n = n = compact((st.x, st.v, st.v_held, st.x_frame), (st.mass, st.inv_mass, st.radius,
-                                   st.cooldown, st.r_frame, st.calm), st.flags, st.level, *held, st.held_wall, n,
-                                   self.removed, self.n_merges)  # fmt: skip
+                                   st.cooldown, st.r_frame, st.calm, st.surface), st.flags, st.level, *held,
+                                   st.held_wall, n, self.removed, self.n_merges)  # fmt: skip
         self._changed = bool(self.n_merges or self.n_splits)
         if not s._grid_dirty:  # the holds changed under valid lists (a rebuild attaches them itself)
             s.attach_held()
+
+    def invalidate(self) -> None:
+        """Make the next pass classify every particle afresh (after particles were added or restored)."""
+        self.seed[:] = 1
+        self._changed = True

@@ -112,6 +112,9 @@ class SimParams:
     """A particle whose neighbours' solid-angle-weighted mean direction is longer than this is
     boundary (split): 0 when material surrounds it, about 0.3 on a flat free surface (see
     :func:`sim.kernels.adaptivity.classify`)."""
+    adaptive_surface_depth: float = _f(4.0, 0.0, 1e3)
+    """The offset test applies only to particles whose top is within this many base radii of the
+    top of the material above them; deeper ones are not near the free surface."""
     adaptive_merge_offset: float = _f(0.12, 0.0, 1.0)
     """Only particles whose neighbours' mean direction (as above) is shorter than this merge."""
     adaptive_planar_ratio: float = _f(0.08, 0.0, 1.0)

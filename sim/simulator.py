@@ -139,6 +139,8 @@ class Simulator:
         self.state.add(x, v, mass, radius)
         self._hr_force = True
         self.invalidate_neighbors()
+        if self.adaptivity is not None:
+            self.adaptivity.invalidate()
 
     def invalidate_neighbors(self) -> None:
         """Force a neighbour-list rebuild at the next substep (after particles were changed)."""
@@ -244,7 +246,7 @@ class Simulator:
         self.grid.sort(positions, n)
         permute_particles(self.grid.order, n, s.correction, self._tmp1, s.x, s.x_prev, s.x_pred, s.v,
                           s.v_held, s.mass, s.inv_mass, s.radius, s.flags, s.level, s.cooldown, s.x_frame,
-                          s.r_frame, s.calm)  # fmt: skip
+                          s.r_frame, s.calm, s.surface)  # fmt: skip
         permute_held(self.grid.order, n, self._tmp1, s.held_count, s.held_row, s.held_dist, s.held_wall,
                      self._held_count_tmp,
                      self._held_row_tmp, self._held_dist_tmp)  # fmt: skip
@@ -372,6 +374,8 @@ class Simulator:
         xb = np.asarray(snap.get("neighbors_x", np.zeros((0, 3))), dtype=np.float64)
         self.state.restore(lr)
         self._hr_force = True  # the grains must not rely on a previous frame
+        if self.adaptivity is not None:
+            self.adaptivity.invalidate()
         if self.hr is not None:
             self.hr.restore(snap)
         self.invalidate_neighbors()

@@ -37,6 +37,10 @@ class ParticleState:
             float64.
         calm: how long the particle has been slower than ``SimParams.adaptive_merge_speed`` [s],
             shape (capacity,), float64 (counted by the adaptivity passes).
+        surface: the surface offset of the particle's last classification (dimensionless, inf for
+            an isolated particle or a flat neighbourhood), shape (capacity,), float64; derived data
+            the adaptivity passes keep to reclassify only where something moved (not in
+            :meth:`snapshot`).
         held_count: number of held contacts, shape (capacity,), int64 (see ``sim.kernels.held``).
         held_row: their partner rows, shape (capacity, HELD_SLOTS), int64.
         held_dist: their rest distances [m], shape (capacity, HELD_SLOTS), float64.
@@ -72,6 +76,7 @@ class ParticleState:
         self.level = np.zeros(capacity, dtype=np.int8)
         self.cooldown = np.zeros(capacity)
         self.calm = np.zeros(capacity)
+        self.surface = np.full(capacity, np.inf)
         self.held_count = np.zeros(capacity, dtype=np.int64)
         self.held_row = np.zeros((capacity, HELD_SLOTS), dtype=np.int64)
         self.held_dist = np.zeros((capacity, HELD_SLOTS))
@@ -122,6 +127,7 @@ class ParticleState:
         self.level[s] = 0
         self.cooldown[s] = 0.0
         self.calm[s] = 0.0
+        self.surface[s] = np.inf
         self.held_count[s] = 0
         self.held_wall[s] = 0.0
         self.n += k

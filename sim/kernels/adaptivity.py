@@ -50,10 +50,68 @@ def _smallest_eigen_ratio(cxx, cyy, czz, cxy, cxz, cyz):
     return max(e3, 0.0) / e1
 
 
+@njit()
+def column_extent(x, radius, n, lo, cell, tops, bottoms):
+    """Top and bottom of the material over square columns of side ``cell`` from corner ``lo`` [m].
+
+    ``tops`` / ``bottoms`` (nx, ny) get the highest / lowest point of the union of the spheres
+    over each column (z +- sqrt(r^2 - d^2), d the horizontal distance from a sphere's centre to
+    the nearest point of the column); -inf / inf where no sphere reaches.
+    """
+    nx, ny = tops.shape
+    for a in range(nx):
+        for b in range(ny):
+            tops[a, b] = -math.inf
+            bottoms[a, b] = math.inf
+    for i in range(n):
+        cx = x[i, 0]
+        cy = x[i, 1]
+        r = radius[i]
+        a0 = max(int(math.floor((cx - r - lo[0]) / cell)), 0)
+        a1 = min(int(math.floor((cx + r - lo[0]) / cell)), nx - 1)
+        b0 = max(int(math.floor((cy - r - lo[1]) / cell)), 0)
+        b1 = min(int(math.floor((cy + r - lo[1]) / cell)), ny - 1)
+        for a in range(a0, a1 + 1):
+            edge = lo[0] + a * cell
+            dx = max(edge - cx, 0.0, cx - (edge + cell))
+            for b in range(b0, b1 + 1):
+                edge_y = lo[1] + b * cell
+                dy = max(edge_y - cy, 0.0, cy - (edge_y + cell))
+                h2 = r * r - dx * dx - dy * dy
+                if h2 >= 0.0:
+                    h = math.sqrt(h2)
+                    tops[a, b] = max(tops[a, b], x[i, 2] + h)
+                    bottoms[a, b] = min(bottoms[a, b], x[i, 2] - h)
+
+
+@njit()
+def seed_cells(x, n, select, origin, inv_h, dims, seed):
+    """Flag the cells of ``x[i]`` for the rows ``i < n`` with ``select[i]``.
+
+    ``seed`` holds one flag per cell of the adaptivity grid: places where something changed
+    since the last pass.
+    """
+    for i in range(n):
+        if select[i]:
+            a, b, c = cell_coords(x[i, 0], x[i, 1], x[i, 2], origin, inv_h, dims)
+            seed[(a * dims[1] + b) * dims[2] + c] = 1
+
+
+@njit(inline="always")
+def _any_seed(seed, a0, a1, b0, b1, c0, c1, dims):
+    for a in range(a0, a1 + 1):
+        for b in range(b0, b1 + 1):
+            base = (a * dims[1] + b) * dims[2]
+            for c in range(c0, c1 + 1):
+                if seed[base + c]:
+                    return True
+    return False
+
+
 @pnjit()
-def classify(x, v, radius, mass, cooldown, n, origin, inv_h, dims, start, order, reach, shell, r_max, lo, hi,
-             n_isolated, split_offset, merge_offset, planar_ratio, merge_speed,
-             has_bucket, bucket_boxes, b_rot, b_trans, bucket_reach, status):  # fmt: skip
+def classify(x, v, radius, cooldown, n, origin, inv_h, dims, start, order, seed, reach, shell, r_max, lo, hi,
+             tops, bottoms, column, surface_depth, n_isolated, split_offset, merge_offset, planar_ratio, merge_speed,
+             has_bucket, bucket_boxes, b_rot, b_trans, bucket_reach, surface, status):  # fmt: skip
     """Classify every LR particle as boundary, neutral or mergeable.
 
     A particle is *boundary* if (a) it has at most ``n_isolated`` neighbours within ``reach``
@@ -61,7 +119,11 @@ def classify(x, v, radius, mass, cooldown, n, origin, inv_h, dims, start, order,
     whose surface is within ``shell`` of its own, each weighted by the solid angle it covers,
     has a length above ``split_offset`` (0 when material surrounds it, about 0.3 on a flat top
     face; the solid angle makes a small particle next to big ones look surrounded, which the
-    plain centre of its neighbours does not), (c) its neighbourhood is flat (smallest / largest
+    plain centre of its neighbours does not) and it lies within ``surface_depth`` of the top or
+    the bottom of the material in its column (the bottom counts unless it is on the floor;
+    deeper inside, a mix of sizes can tilt that
+    direction without any free surface near; a particle two of its radii deeper than that may
+    merge whatever the direction), (c) its neighbourhood is flat (smallest / largest
     eigenvalue of the neighbour covariance below ``planar_ratio``: a thin layer), or (d) it is
     within ``bucket_reach`` of the bucket. The floor and the container walls continue the
     material: neighbours are mirrored across a wall, so a particle resting on them is not a
@@ -69,111 +131,149 @@ def classify(x, v, radius, mass, cooldown, n, origin, inv_h, dims, start, order,
     ``merge_offset`` (hysteresis), it is slower than ``merge_speed`` and its cool-down is over;
     otherwise it is *neutral*.
 
+    Tests (a)-(c) depend only on the positions and radii around the particle, so they are
+    recomputed only for particles whose neighbourhood holds a cell flagged in ``seed`` (a
+    particle moved, appeared or disappeared there since the last pass); the others keep their
+    ``surface`` value, which makes the result the same as a full classification.
+
     Args:
-        x, v, radius, mass, cooldown: LR state (>= n rows).
+        x, v, radius, cooldown: LR state (>= n rows).
         origin, inv_h, dims, start, order: an LR grid sorted on ``x`` (any cell size; each
             particle scans the cells its reach spans).
+        seed: (n_cells,) uint8, the changed cells (all ones for a full classification).
         reach: neighbourhood radius in the particle's radii (it grows with merges, so a merged
             particle sees as many neighbours as a base one). shell: surface gap of the
             neighbours that count for (b) [m]. r_max: largest radius [m]. lo, hi: container
             corners [m].
+        tops, bottoms: (nx, ny) extent of the material over square columns of side ``column``
+            [m] from the container corner ``lo`` (:func:`column_extent`).
+        surface_depth: [m], see (b).
         n_isolated, split_offset, merge_offset, planar_ratio, merge_speed: thresholds.
         has_bucket, bucket_boxes, b_rot, b_trans: the bucket. bucket_reach: [m].
+        surface: in/out, (>= n,) float64: the offset of test (b), inf where (a) or (c) holds.
         status: output, (>= n,) int8: BOUNDARY, NEUTRAL or MERGEABLE.
+
+    Returns:
+        the number of particles whose tests (a)-(c) were recomputed.
     """
+    examined = 0
     for i in prange(n):
         reach_r = reach * radius[i]
-        r2 = reach_r * reach_r
-        box = max(reach_r, radius[i] + r_max + shell)
+        box = max(reach_r + max(r_max - radius[i], 0.0), radius[i] + r_max + shell)
         px = x[i, 0]
         py = x[i, 1]
         pz = x[i, 2]
         a0, b0, c0 = cell_coords(px - box, py - box, pz - box, origin, inv_h, dims)
         a1, b1, c1 = cell_coords(px + box, py + box, pz + box, origin, inv_h, dims)
-        wx = 0.0
-        wy = 0.0
-        wz = 0.0
-        wsum = 0.0
-        cnt = 0
-        mx = 0.0
-        my = 0.0
-        mz = 0.0
-        sxx = 0.0
-        syy = 0.0
-        szz = 0.0
-        sxy = 0.0
-        sxz = 0.0
-        syz = 0.0
-        for image in range(6):  # 0: the neighbours themselves; 1-5: their mirrors in a nearby wall
-            axis = (image - 1) // 2
-            side = (image - 1) % 2
-            wall = 0.0
-            if image > 0:
-                if axis == 2 and side == 1:
-                    continue  # no ceiling
-                wall = lo[axis] if side == 0 else hi[axis]
-                p_axis = px if axis == 0 else (py if axis == 1 else pz)
-                if abs(p_axis - wall) > box:
-                    continue
-            # the mirror images of the neighbours near a wall come from the same cells
-            for a in range(a0, a1 + 1):
-                for b in range(b0, b1 + 1):
-                    base = (a * dims[1] + b) * dims[2]
-                    for s in range(start[base + c0], start[base + c1 + 1]):
-                        j = order[s]
-                        if image == 0 and j == i:
-                            continue
-                        dx = x[j, 0] - px
-                        dy = x[j, 1] - py
-                        dz = x[j, 2] - pz
-                        if image > 0:
-                            if axis == 0:
-                                dx = 2.0 * wall - x[j, 0] - px
-                            elif axis == 1:
-                                dy = 2.0 * wall - x[j, 1] - py
-                            else:
-                                dz = 2.0 * wall - x[j, 2] - pz
-                        d2 = dx * dx + dy * dy + dz * dz
-                        near = radius[i] + radius[j] + shell
-                        if d2 < near * near and d2 > 0.0:
-                            d = math.sqrt(d2)
-                            sin_t = min(radius[j] / d, 1.0)
-                            omega = 1.0 - math.sqrt(1.0 - sin_t * sin_t)  # solid angle / 2 pi
-                            wx += omega * dx / d
-                            wy += omega * dy / d
-                            wz += omega * dz / d
-                            wsum += omega
-                        if d2 >= r2:
-                            continue
-                        cnt += 1
-                        mx += dx
-                        my += dy
-                        mz += dz
-                        sxx += dx * dx
-                        syy += dy * dy
-                        szz += dz * dz
-                        sxy += dx * dy
-                        sxz += dx * dz
-                        syz += dy * dz
+        if _any_seed(seed, a0, a1, b0, b1, c0, c1, dims):
+            examined += 1
+            surface[i] = _surface_offset(i, x, radius, px, py, pz, box, reach_r, a0, a1, b0, b1, c0, c1, dims, start,
+                                         order, shell, lo, hi, n_isolated, planar_ratio)  # fmt: skip
+        offset = surface[i]
+        ca = min(max(int((px - lo[0]) / column), 0), tops.shape[0] - 1)
+        cb = min(max(int((py - lo[1]) / column), 0), tops.shape[1] - 1)
+        inside = tops[ca, cb] - pz - radius[i]
+        if bottoms[ca, cb] > lo[2] + 0.5 * radius[i]:  # a column resting on the floor has no free bottom
+            inside = min(inside, pz - radius[i] - bottoms[ca, cb])
         st = BOUNDARY
-        if cnt > n_isolated:
-            inv = 1.0 / cnt
-            mx *= inv
-            my *= inv
-            mz *= inv
-            offset = math.sqrt(wx * wx + wy * wy + wz * wz) / wsum if wsum > 0.0 else 1.0
-            ratio = _smallest_eigen_ratio(sxx * inv - mx * mx, syy * inv - my * my, szz * inv - mz * mz,
-                                          sxy * inv - mx * my, sxz * inv - mx * mz, syz * inv - my * mz)  # fmt: skip
-            if offset <= split_offset and ratio >= planar_ratio:
-                st = NEUTRAL
-                speed = math.sqrt(v[i, 0] ** 2 + v[i, 1] ** 2 + v[i, 2] ** 2)
-                if offset < merge_offset and speed < merge_speed and cooldown[i] <= 0.0:
-                    st = MERGEABLE
+        if offset <= split_offset or (inside > surface_depth and offset < math.inf):
+            st = NEUTRAL
+            speed = math.sqrt(v[i, 0] ** 2 + v[i, 1] ** 2 + v[i, 2] ** 2)
+            # hysteresis in depth as well: a merge raises the particle's top by up to a radius
+            deep = inside > surface_depth + 2.0 * radius[i]
+            if (offset < merge_offset or deep) and speed < merge_speed and cooldown[i] <= 0.0:
+                st = MERGEABLE
         if st != BOUNDARY and has_bucket:
             phi, _, _, _ = rigid_sdf(px, py, pz, bucket_boxes, b_rot, b_trans)
             if phi < bucket_reach:
                 st = BOUNDARY
         status[i] = st
+    return examined
+
+
+@njit(inline="always")
+def _surface_offset(i, x, radius, px, py, pz, box, reach_r, a0, a1, b0, b1, c0, c1, dims, start, order, shell, lo, hi,
+                    n_isolated, planar_ratio):  # fmt: skip
+    """Tests (a)-(c) of :func:`classify` for particle ``i``: its surface offset, or inf."""
+    wx = 0.0
+    wy = 0.0
+    wz = 0.0
+    wsum = 0.0
+    cnt = 0
+    mx = 0.0
+    my = 0.0
+    mz = 0.0
+    sxx = 0.0
+    syy = 0.0
+    szz = 0.0
+    sxy = 0.0
+    sxz = 0.0
+    syz = 0.0
+    for image in range(6):  # 0: the neighbours themselves; 1-5: their mirrors in a nearby wall
+        axis = (image - 1) // 2
+        side = (image - 1) % 2
+        wall = 0.0
+        if image > 0:
+            if axis == 2 and side == 1:
+                continue  # no ceiling
+            wall = lo[axis] if side == 0 else hi[axis]
+            p_axis = px if axis == 0 else (py if axis == 1 else pz)
+            if abs(p_axis - wall) > box:
+                continue
+        # the mirror images of the neighbours near a wall come from the same cells
+        for a in range(a0, a1 + 1):
+            for b in range(b0, b1 + 1):
+                base = (a * dims[1] + b) * dims[2]
+                for s in range(start[base + c0], start[base + c1 + 1]):
+                    j = order[s]
+                    if image == 0 and j == i:
+                        continue
+                    dx = x[j, 0] - px
+                    dy = x[j, 1] - py
+                    dz = x[j, 2] - pz
+                    if image > 0:
+                        if axis == 0:
+                            dx = 2.0 * wall - x[j, 0] - px
+                        elif axis == 1:
+                            dy = 2.0 * wall - x[j, 1] - py
+                        else:
+                            dz = 2.0 * wall - x[j, 2] - pz
+                    d2 = dx * dx + dy * dy + dz * dz
+                    near = radius[i] + radius[j] + shell
+                    if d2 < near * near and d2 > 0.0:
+                        d = math.sqrt(d2)
+                        sin_t = min(radius[j] / d, 1.0)
+                        omega = 1.0 - math.sqrt(1.0 - sin_t * sin_t)  # solid angle / 2 pi
+                        wx += omega * dx / d
+                        wy += omega * dy / d
+                        wz += omega * dz / d
+                        wsum += omega
+                    # a neighbour bigger than i counts while its centre is within reach plus the
+                    # difference of the radii (its near side is where a same-size one would be)
+                    lim = reach_r + max(radius[j] - radius[i], 0.0)
+                    if d2 >= lim * lim:
+                        continue
+                    cnt += 1
+                    mx += dx
+                    my += dy
+                    mz += dz
+                    sxx += dx * dx
+                    syy += dy * dy
+                    szz += dz * dz
+                    sxy += dx * dy
+                    sxz += dx * dz
+                    syz += dy * dz
+    if cnt <= n_isolated:
+        return math.inf
+    inv = 1.0 / cnt
+    mx *= inv
+    my *= inv
+    mz *= inv
+    ratio = _smallest_eigen_ratio(sxx * inv - mx * mx, syy * inv - my * my, szz * inv - mz * mz,
+                                  sxy * inv - mx * my, sxz * inv - mx * mz, syz * inv - my * mz)  # fmt: skip
+    if ratio < planar_ratio:
+        return math.inf
+    return math.sqrt(wx * wx + wy * wy + wz * wz) / wsum if wsum > 0.0 else 1.0
 
 
 @njit()

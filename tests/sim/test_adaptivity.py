@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 import sim
-from sim.kernels.adaptivity import BOUNDARY, MERGEABLE, compact, merge_pairs, split_particles
+from sim.kernels.adaptivity import BOUNDARY, MERGEABLE, column_extent, compact, merge_pairs, split_particles
 from sim.state import HELD_SLOTS, ParticleState
 
 
@@ -178,15 +178,19 @@ def test_merge_room_limit_keeps_crowded_pairs_apart():
     assert merges[0.0] > 10 * max(merges[0.05], 1)
 
 
-def test_merges_and_splits_move_no_neighbour():
-    """Weightless close-packed block at rest: a merged sphere overlaps the pair's common
-    neighbours by half a radius, but every contact it touches is held, so nothing moves."""
+def _weightless_block():
     p = sim.SimParams(gravity=0.0, adaptive=True, adaptive_calm_time=0.0, hr_per_lr=0)
-    r = p.radius
     s = sim.Simulator(p, domain_lo=np.zeros(3), domain_hi=np.full(3, 1.0), capacity=1200)
     cells = np.stack(np.meshgrid(*[np.arange(5)] * 3, indexing="ij"), -1).reshape(-1, 1, 3)
     basis = np.array([[0, 0, 0], [0.5, 0.5, 0], [0.5, 0, 0.5], [0, 0.5, 0.5]])
-    s.add_particles(0.3 + 2.0 * np.sqrt(2.0) * r * (cells + basis).reshape(-1, 3))  # fcc, touching
+    s.add_particles(0.3 + 2.0 * np.sqrt(2.0) * p.radius * (cells + basis).reshape(-1, 3))  # fcc, touching
+    return s
+
+
+def test_merges_and_splits_move_no_neighbour():
+    """Weightless close-packed block at rest: a merged sphere overlaps the pair's common
+    neighbours by half a radius, but every contact it touches is held, so nothing moves."""
+    s = _weightless_block()
     before = {tuple(np.round(x, 12)) for x in s.lr.x}
     merges = 0
     for _ in range(20):
@@ -197,3 +201,42 @@ def test_merges_and_splits_move_no_neighbour():
     unchanged = s.state.level[: s.lr.n] == 0
     after = {tuple(np.round(x, 12)) for x in s.lr.x[unchanged]}
     assert after <= before  # every base particle left is exactly where it started
+
+
+@pytest.mark.parametrize("name", ["excavator", "piling", "weightless block"])
+def test_classifying_only_where_something_moved_matches_a_full_classification(name):
+    """A pass reclassifies only particles with something changed near them; forcing a full
+    classification every pass gives the same statuses and bit-identical states (in the
+    weightless block only merges change anything)."""
+    def build():
+        if name == "weightless block":
+            return _weightless_block()
+        return sim.scenes.build(name, scale=0.15, hr_per_lr=0, adaptive=True)
+
+    runs = [build() for _ in range(2)]
+    partial = 0
+    for _ in range(90 if name != "weightless block" else 30):
+        runs[1].adaptivity.seed[:] = 1  # every cell changed: classify everything
+        before = runs[0].state.n  # the pass classifies the particles alive before it
+        for s in runs:
+            s.step(1)
+        a, b = (s.adaptivity for s in runs)
+        n = runs[0].state.n
+        assert runs[1].state.n == n and b.n_classified == before
+        np.testing.assert_array_equal(a.status[:n], b.status[:n])
+        np.testing.assert_array_equal(runs[0].state.x[:n], runs[1].state.x[:n])
+        # rows renumbered between passes sum their neighbours in another order: equal to rounding
+        np.testing.assert_allclose(runs[0].state.surface[:n], runs[1].state.surface[:n], rtol=1e-12, atol=0)
+        partial += a.n_classified < before
+    assert partial > 10  # the incremental path was exercised
+
+
+def test_column_extent_is_the_union_of_the_spheres():
+    x = np.array([[0.5, 0.5, 0.3], [0.5, 0.5, 0.1], [0.9, 0.1, 0.5]])
+    radius = np.array([0.05, 0.05, 0.02])
+    tops, bottoms = np.zeros((10, 10)), np.zeros((10, 10))
+    column_extent(x, radius, 3, np.zeros(3), 0.1, tops, bottoms)
+    # cell (5, 5) spans [0.5, 0.6]^2: the spheres' centres lie on its corner
+    assert tops[5, 5] == pytest.approx(0.35) and bottoms[5, 5] == pytest.approx(0.05)
+    assert tops[9, 1] == pytest.approx(0.52) and bottoms[9, 1] == pytest.approx(0.48)
+    assert tops[0, 0] == -np.inf and bottoms[0, 0] == np.inf
