@@ -1,15 +1,15 @@
 """Adaptive sampling (Gupta & Keyser): merge interior LR particles, split boundary ones.
 
-Once per frame :meth:`Adaptivity.apply` classifies the LR particles, splits boundary particles
-heavier than the base mass (paper Eq. 2) and merges pairs of slow, co-moving interior particles
-(paper Eq. 1). A merged particle or a pair of children does not fit the place of the particles
-it replaces: it overlaps some neighbours and leaves a gap under others. Resolving that the
-usual way would push the neighbours out with velocity (kinetic energy injected), and even done
-without velocity (the paper's one energy-neutral iteration) it shoves the packing around, which
-makes a pile slump. So every contact a change touches is held at its distance
-(``sim.kernels.held``): nothing moves when particles merge or split, and a held overlap only
-opens as the packing moves on by itself. Everything happens inside the fixed capacity of the
-particle state.
+Every ``SimParams.adaptive_interval`` frames :meth:`Adaptivity.apply` classifies the LR
+particles, splits boundary particles heavier than the base mass (paper Eq. 2) and merges pairs
+of slow, co-moving interior particles (paper Eq. 1). A merged particle or a pair of children
+does not fit the place of the particles it replaces: it overlaps some neighbours and leaves a
+gap under others. Resolving that the usual way would push the neighbours out with velocity
+(kinetic energy injected), and even done without velocity (the paper's one energy-neutral
+iteration) it shoves the packing around, which makes a pile slump. So every contact a change
+touches is held at its distance (``sim.kernels.held``): nothing moves when particles merge or
+split, and a held overlap only opens as the packing moves on by itself. Everything happens
+inside the fixed capacity of the particle state.
 """
 
 from __future__ import annotations
@@ -75,18 +75,20 @@ class Adaptivity:
         self.n_unheld = 0
         self.n_skipped = 0
         self._changed = True
+        self._due = True
 
     def apply(self) -> None:
-        """One adaptivity pass over the live LR particles (call between frames).
+        """Note what moved this frame; every ``SimParams.adaptive_interval`` frames, run a pass.
 
-        A pass can change nothing when no particle moved during the frame, the last pass changed
-        nothing, no cool-down ran out and there is no bucket: then it is skipped (counted in
-        ``n_skipped``), which makes a settled scene cheap.
+        Call between frames. A pass can change nothing when no particle moved since the last
+        one, the last pass changed nothing, no cool-down ran out and there is no bucket: then it
+        is skipped (counted in ``n_skipped``), which makes a settled scene cheap.
         """
         s = self._sim
         p = s.params
         st = s.state
         n = st.n
+        g = self.grid
         cooldown = st.cooldown[:n]
         expired = np.any((cooldown > 0.0) & (cooldown <= p.frame_dt))
         np.subtract(cooldown, p.frame_dt, out=cooldown)
@@ -95,21 +97,27 @@ class Adaptivity:
         calm_before = calm < p.adaptive_calm_time
         calm[:] = np.where(slow, calm + p.frame_dt, 0.0)
         expired |= np.any(calm_before & (calm >= p.adaptive_calm_time))
-        if not (self._changed or expired or s.bucket is not None or np.any(st.flags[:n] & FLAG_MOVED)):
-            self.n_merges = self.n_splits = self.n_unheld = 0
+        # where particles moved this frame (flags are cleared every frame, the seeds are not)
+        seed = (g.origin, g.inv_h, g.dims, self.seed)
+        moved = (st.flags[:n] & FLAG_MOVED) != 0
+        if np.any(moved):
+            seed_cells(st.x_frame, n, moved, *seed)
+            seed_cells(st.x, n, moved, *seed)
+            self._due = True
+        self._due |= bool(expired)
+        self.n_merges = self.n_splits = self.n_unheld = self.n_classified = 0
+        if s.frame % p.adaptive_interval:
+            return
+        if not (self._changed or self._due or s.bucket is not None):
             self.n_skipped += 1
             return
+        self._due = False
         held = (st.held_count, st.held_row, st.held_dist)
         walls = (st.held_wall, s.domain_lo, s.domain_hi, s.obstacles)
         update_held(st.x, st.v, st.radius, n, *held, p.adaptive_merge_speed)
         update_walls(st.x, st.radius, n, *walls)
-        g = self.grid
         g.sort(st.x, n)
         cells = (g.origin, g.inv_h, g.dims, g.start, g.order, self.search)
-        seed = (g.origin, g.inv_h, g.dims, self.seed)
-        moved = (st.flags[:n] & FLAG_MOVED) != 0
-        seed_cells(st.x_frame, n, moved, *seed)
-        seed_cells(st.x, n, moved, *seed)
         column_extent(st.x, st.radius, n, s.domain_lo, self.column, self.tops, self.bottoms)
         b = s.bucket
         has_bucket = b is not None
@@ -198,3 +206,4 @@ class Adaptivity:
         """Make the next pass classify every particle afresh (after particles were added or restored)."""
         self.seed[:] = 1
         self._changed = True
+        self._due = True

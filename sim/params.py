@@ -104,7 +104,7 @@ class SimParams:
 
     # --- adaptivity ---------------------------------------------------------------------------
     adaptive: bool = field(default=False)
-    """Merge interior LR particles and split boundary ones every frame (fixed mode if False)."""
+    """Merge interior LR particles and split boundary ones (fixed mode if False)."""
     adaptive_max_mass: float = _f(8.0, 1.0, 64.0)
     """Largest merged mass, in base masses (2: one merge level, as in the paper; the default 8
     allows three, which more than halves the LR count of the paper's scenes once they rest)."""
@@ -133,6 +133,9 @@ class SimParams:
     just stopped (a column about to collapse, a heap still settling) is left alone."""
     adaptive_cooldown: float = _f(0.3, 0.0, 100.0)
     """Time a merged or split particle must wait before it changes again [s]."""
+    adaptive_interval: int = _i(2, 1, 60)
+    """Frames from one adaptivity pass to the next (a pass runs after frames divisible by it); 2
+    halves the cost of the passes and measured as good as 1 in counts and pile shape."""
 
     # --- high-resolution grains --------------------------------------------------------------
     hr_per_lr: int = _i(20, 0, 64)

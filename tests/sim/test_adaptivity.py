@@ -215,20 +215,21 @@ def test_classifying_only_where_something_moved_matches_a_full_classification(na
 
     runs = [build() for _ in range(2)]
     partial = 0
-    for _ in range(90 if name != "weightless block" else 30):
+    for _ in range(90):
         runs[1].adaptivity.seed[:] = 1  # every cell changed: classify everything
         before = runs[0].state.n  # the pass classifies the particles alive before it
         for s in runs:
             s.step(1)
         a, b = (s.adaptivity for s in runs)
         n = runs[0].state.n
-        assert runs[1].state.n == n and b.n_classified == before
+        ran = b.n_classified > 0  # a pass ran (not every frame has one, and a pass may be skipped)
+        assert runs[1].state.n == n and b.n_classified in (0, before) and a.n_skipped == b.n_skipped
         np.testing.assert_array_equal(a.status[:n], b.status[:n])
         np.testing.assert_array_equal(runs[0].state.x[:n], runs[1].state.x[:n])
         # rows renumbered between passes sum their neighbours in another order: equal to rounding
         np.testing.assert_allclose(runs[0].state.surface[:n], runs[1].state.surface[:n], rtol=1e-12, atol=0)
-        partial += a.n_classified < before
-    assert partial > 10  # the incremental path was exercised
+        partial += ran and a.n_classified < before
+    assert partial >= 3  # the incremental path was exercised
 
 
 def test_column_extent_is_the_union_of_the_spheres():
