@@ -24,6 +24,7 @@ from sim.kernels.adaptivity import (
     classify,
     column_extent,
     compact,
+    flag_near,
     hold_pushed,
     merge_pairs,
     pair_for_merge,
@@ -32,7 +33,7 @@ from sim.kernels.adaptivity import (
 )
 from sim.kernels.held import tighten_held, update_held, update_walls
 from sim.neighbors import NeighborGrid
-from sim.state import FIELD_SUPPORT, FLAG_MOVED, HELD_SLOTS
+from sim.state import FIELD_SUPPORT, FLAG_MOVED, FLAG_SETTLE, HELD_SLOTS
 
 
 class Adaptivity:
@@ -57,6 +58,7 @@ class Adaptivity:
         self.tops = np.zeros(tuple(np.maximum(np.ceil(extent[:2] / self.column).astype(int), 1)))
         self.bottoms = np.zeros_like(self.tops)
         self.seed = np.ones(self.grid.n_cells, dtype=np.uint8)  # cells changed since the last pass
+        self.near = np.zeros(self.grid.n_cells, dtype=np.uint8)  # cells of this pass's changes
         self.n_classified = 0
         self.status = np.zeros(cap, dtype=np.int8)
         self.partner = np.zeros(cap, dtype=np.int64)
@@ -184,14 +186,21 @@ class Adaptivity:
             before = st.x[:n].copy()
             s.project_positions()  # a grown or moved particle must not reach into a collider
             pushed = np.any(st.x[:n] != before, axis=1) & ~self.dead[:n]
-            # a pushed particle keeps its place: its holds shrink to the new distances and its new
+            # a pushed particle keeps its place: its holds follow the push and its new
             # overlaps are held too
-            tighten_held(st.x, st.radius, n, pushed, *held, *walls)
+            tighten_held(st.x, before, st.radius, n, pushed, *held, *walls)
             self.n_unheld += hold_pushed(st.x, st.radius, n, pushed, *cells, self.dead, self.second_child, *held)
             # grains near new or moved particles must be updated (the frame-start balls cover the
             # places of the removed partners and split parents)
             changed = pushed | (st.cooldown[:n] == p.adaptive_cooldown)
             st.flags[:n][changed] |= FLAG_MOVED
+            # the particles near the changes settle into them without gaining kinetic energy
+            # during the next frame (sim.kernels.pbd.update_velocities)
+            self.near[:] = 0
+            seed_cells(st.x, n, changed & ~self.dead[:n], g.origin, g.inv_h, g.dims, self.near)
+            flag_near(st.x, n, p.adaptive_settle_reach * p.radius, g.origin, g.inv_h, g.dims, self.near, st.flags,
+                      FLAG_SETTLE)  # fmt: skip
+            s.settle_pending = True
             seed_cells(before, n, pushed, *seed)
             seed_cells(st.x, n, changed & ~self.dead[:n], *seed)  # the next pass looks around them
             if self.n_merges:

@@ -8,8 +8,9 @@ The scene runs in adaptive mode. Every frame the adaptivity pass is taken out of
 run by hand: the state is saved, the pass and one more substep run, the state is restored and
 the substep runs without the pass, then the run continues with the pass applied. For each frame
 whose pass merged or split something this gives the kinetic energy before and after the pass,
-and after the next substep with and without it; the issue's criterion compares the last two
-(gravity and contacts change the energy in a substep either way). The absolute floor per pass
+and after the next substep (and the next whole frame) with and without it; the issue's
+criterion compares the last two (gravity and contacts change the energy in a substep either
+way). The absolute floor per pass
 is the kinetic energy of one base particle at 1 cm/s per changed particle.
 """
 
@@ -35,7 +36,9 @@ def run(scene: str, frames: int, *, scale: float = 1.0, seed: int = 0) -> dict:
         dict with ``passes`` (frames whose pass changed something), ``pass_ratio_max`` (largest
         KE after / before a pass), ``substep_ratio_median`` and ``substep_ratio_max`` (KE after
         the next substep with / without the pass), ``over_tolerance`` (passes above 1 % plus the
-        floor) and ``worst`` (that frame's figures).
+        floor), the same after the rest of that frame (``frame_ratio_median``,
+        ``frame_ratio_max``, ``over_tolerance_frame``: energy a pass only defers shows there) and
+        ``worst`` (the frame most over after the substep).
     """
     sim = scenes.build(scene, seed=seed, scale=scale, hr_per_lr=0, adaptive=True)
     adaptivity = sim.adaptivity
@@ -53,26 +56,40 @@ def run(scene: str, frames: int, *, scale: float = 1.0, seed: int = 0) -> dict:
         changed = adaptivity.n_merges + adaptivity.n_splits
         sim._substep(dt)
         with_pass = sim.kinetic_energy()
+        for _ in range(sim.params.substeps - 1):
+            sim._substep(dt)
+        with_frame = sim.kinetic_energy()
         sim.restore(snap)
         sim._substep(dt)
         without = sim.kinetic_energy()
+        for _ in range(sim.params.substeps - 1):
+            sim._substep(dt)
+        without_frame = sim.kinetic_energy()
         sim.restore(snap)
         adaptivity.apply()
         if changed:
             rows.append({"frame": frame, "changed": changed, "before": before, "after_pass": after,
-                         "after_substep": with_pass, "after_substep_without_pass": without})  # fmt: skip
+                         "after_substep": with_pass, "after_substep_without_pass": without,
+                         "after_frame": with_frame, "after_frame_without_pass": without_frame})  # fmt: skip
     pass_ratios = [r["after_pass"] / r["before"] for r in rows if r["before"] > 0]
     sub_ratios = [r["after_substep"] / r["after_substep_without_pass"] for r in rows
                   if r["after_substep_without_pass"] > 0]  # fmt: skip
-    excess = [r["after_substep"] - (1 + TOLERANCE) * r["after_substep_without_pass"] - r["changed"] * floor_per_particle
-              for r in rows]  # fmt: skip
-    worst = rows[max(range(len(rows)), key=excess.__getitem__)] if rows else None
+    def excess(r, key):
+        return r[key] - (1 + TOLERANCE) * r[key + "_without_pass"] - r["changed"] * floor_per_particle
+
+    frame_ratios = [r["after_frame"] / r["after_frame_without_pass"] for r in rows
+                    if r["after_frame_without_pass"] > 0]  # fmt: skip
+    substep_excess = [excess(r, "after_substep") for r in rows]
+    worst = rows[max(range(len(rows)), key=substep_excess.__getitem__)] if rows else None
     return {
         "scene": scene, "frames": frames, "scale": scale, "passes": len(rows),
         "pass_ratio_max": max(pass_ratios, default=1.0),
         "substep_ratio_median": statistics.median(sub_ratios) if sub_ratios else 1.0,
         "substep_ratio_max": max(sub_ratios, default=1.0),
-        "over_tolerance": sum(e > 0 for e in excess),
+        "over_tolerance": sum(e > 0 for e in substep_excess),
+        "frame_ratio_median": statistics.median(frame_ratios) if frame_ratios else 1.0,
+        "frame_ratio_max": max(frame_ratios, default=1.0),
+        "over_tolerance_frame": sum(excess(r, "after_frame") > 0 for r in rows),
         "worst": worst,
     }  # fmt: skip
 

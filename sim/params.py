@@ -133,6 +133,12 @@ class SimParams:
     just stopped (a column about to collapse, a heap still settling) is left alone."""
     adaptive_cooldown: float = _f(0.3, 0.0, 100.0)
     """Time a merged or split particle must wait before it changes again [s]."""
+    adaptive_settle_reach: float = _f(6.0, 0.0, 1e3)
+    """During the frame after a pass, particles within about this many base radii of a changed
+    particle gain no kinetic energy in a substep (they move, but keep the smaller of their old
+    and new velocities): the packing settles into the change without velocity, the paper's
+    energy-neutral step (see ``sim.kernels.pbd.update_velocities``); 0 for only the particles
+    sharing an adaptivity grid cell with a change."""
     adaptive_interval: int = _i(2, 1, 60)
     """Frames from one adaptivity pass to the next (a pass runs after frames divisible by it); 2
     halves the cost of the passes and measured as good as 1 in counts and pile shape."""

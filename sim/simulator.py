@@ -25,7 +25,7 @@ from sim.kernels.pbd import (
 from sim.kernels.upsample import sphere_cap_heights
 from sim.neighbors import NeighborGrid
 from sim.params import SimParams
-from sim.state import FLAG_MOVED, HELD_SLOTS, LRView, ParticleState
+from sim.state import FLAG_MOVED, FLAG_SETTLE, HELD_SLOTS, LRView, ParticleState
 from sim.upsample import HRParticles, _check_map_args
 
 #: Phase names of :attr:`Simulator.timings_ms`, as in the paper's Table 1.
@@ -107,6 +107,8 @@ class Simulator:
         self._wall_n = np.zeros((capacity, 7))
         self._wall_t = np.zeros((capacity, 7))
         self._x_build = np.zeros((capacity, 3))
+        self._v_start = np.zeros((capacity, 3))  # velocities at the start of a substep
+        self.settle_pending = False  # some particle carries FLAG_SETTLE
         self._tmp1 = np.zeros(capacity)
         self._box_lo = np.zeros(3)
         self._box_hi = np.zeros(3)
@@ -172,6 +174,9 @@ class Simulator:
         s.r_frame[: s.n] = s.radius[: s.n]
         for _ in range(p.substeps):
             t_ns += self._substep(dt)
+        if self.settle_pending:  # the particles around the last pass's changes have settled
+            np.bitwise_and(s.flags[: s.n], ~FLAG_SETTLE, out=s.flags[: s.n])
+            self.settle_pending = False
         self.time += p.frame_dt
         self.frame += 1
         if not all_finite(self.state.x, self.state.n):
@@ -203,6 +208,9 @@ class Simulator:
         else:
             rot0 = rot1 = mrot = self._eye
             tr0 = tr1 = mtr = self._zero3
+        settle = self.settle_pending
+        if settle:
+            np.copyto(self._v_start[:n], s.v[:n])
         predict(s.x, s.v, s.v_held, n, dt, self.gravity, p.damping, s.x_prev, s.x_pred)
         t0 = time.perf_counter()
         # Verlet skin: the lists hold every pair closer than r_i + r_j + margin at build time, so
@@ -229,9 +237,9 @@ class Simulator:
                         p.bucket_friction_kinetic, *wall_acc, False, s.x_pred, s.correction)  # fmt: skip
             s.x_pred, s.correction = s.correction, s.x_pred
         update_velocities(s.x_pred, s.x_prev, n, dt, p.max_speed, p.sleep_speed, self._wall_n[:, 6], s.v,
-                          s.v_held, s.x, s.flags, FLAG_MOVED, s.radius, self.domain_lo, self.domain_hi,
-                          self.obstacles, s.held_wall, has_bucket, self._bucket_boxes, rot1, tr1,
-                          *wall_acc)  # fmt: skip
+                          s.v_held, s.x, s.flags, FLAG_MOVED, FLAG_SETTLE if settle else np.int32(0), self._v_start,
+                          s.radius, self.domain_lo, self.domain_hi, self.obstacles, s.held_wall, has_bucket,
+                          self._bucket_boxes, rot1, tr1, *wall_acc)  # fmt: skip
         if has_bucket:
             bucket.end_substep()
         return t_ns
@@ -246,7 +254,7 @@ class Simulator:
         self.grid.sort(positions, n)
         permute_particles(self.grid.order, n, s.correction, self._tmp1, s.x, s.x_prev, s.x_pred, s.v,
                           s.v_held, s.mass, s.inv_mass, s.radius, s.flags, s.level, s.cooldown, s.x_frame,
-                          s.r_frame, s.calm, s.surface)  # fmt: skip
+                          s.r_frame, s.calm, s.surface, self._v_start)  # fmt: skip
         permute_held(self.grid.order, n, self._tmp1, s.held_count, s.held_row, s.held_dist, s.held_wall,
                      self._held_count_tmp,
                      self._held_row_tmp, self._held_dist_tmp)  # fmt: skip
@@ -373,6 +381,7 @@ class Simulator:
             raise ValueError("restore(): snapshot and simulator disagree on having HR grains")
         xb = np.asarray(snap.get("neighbors_x", np.zeros((0, 3))), dtype=np.float64)
         self.state.restore(lr)
+        self.settle_pending = bool(np.any(self.state.flags[: self.state.n] & FLAG_SETTLE))
         self._hr_force = True  # the grains must not rely on a previous frame
         if self.adaptivity is not None:
             self.adaptivity.invalidate()

@@ -7,6 +7,9 @@ import numpy as np
 #: Bit in :attr:`ParticleState.flags`: the particle moved during the current frame (cleared at
 #: the start of every frame). HR grains next to particles that did not move need no update.
 FLAG_MOVED = np.int32(4)
+#: Flag bit: the next substep moves the particle without changing its velocity (set by an
+#: adaptivity pass around the particles it changed; see ``sim.kernels.pbd.update_velocities``).
+FLAG_SETTLE = np.int32(8)
 
 #: Support radius of an LR particle's velocity field for the HR grains, in its radii.
 FIELD_SUPPORT = 3.0

@@ -97,6 +97,20 @@ def seed_cells(x, n, select, origin, inv_h, dims, seed):
             seed[(a * dims[1] + b) * dims[2] + c] = 1
 
 
+@pnjit()
+def flag_near(x, n, reach, origin, inv_h, dims, cells, flags, bit):
+    """Set ``bit`` in ``flags`` for the rows ``i < n`` within about ``reach`` [m] of a flagged cell.
+
+    A row is flagged when the box of half-side ``reach`` around ``x[i]`` touches a cell flagged
+    in ``cells`` (one uint8 per cell of the grid ``origin``, ``inv_h``, ``dims``).
+    """
+    for i in prange(n):
+        a0, b0, c0 = cell_coords(x[i, 0] - reach, x[i, 1] - reach, x[i, 2] - reach, origin, inv_h, dims)
+        a1, b1, c1 = cell_coords(x[i, 0] + reach, x[i, 1] + reach, x[i, 2] + reach, origin, inv_h, dims)
+        if _any_seed(cells, a0, a1, b0, b1, c0, c1, dims):
+            flags[i] |= bit
+
+
 @njit(inline="always")
 def _any_seed(seed, a0, a1, b0, b1, c0, c1, dims):
     for a in range(a0, a1 + 1):

@@ -149,12 +149,13 @@ def permute_held(order, n, rank, count, row, dist, held_wall, count_tmp, row_tmp
 
 
 @njit()
-def tighten_held(x, radius, n, moved, count, row, dist, held_wall, lo, hi, obstacles):
-    """Rest distances of particles flagged in ``moved`` shrink to their current centre distances.
+def tighten_held(x, before, radius, n, moved, count, row, dist, held_wall, lo, hi, obstacles):
+    """Held contacts of particles flagged in ``moved`` follow their move from ``before`` to ``x``.
 
-    Used after a changed particle was pushed out of a collider: its held contacts then keep it
-    where it is instead of pushing its neighbours (both sides are updated), and its held
-    collider distances shrink likewise.
+    Used after a changed particle was pushed out of a collider: a held rest distance changes by
+    as much as the pair's centre distance did (so it keeps the compression it carried, and the
+    particle stays where it is instead of pushing its neighbours; both sides are updated, a pair
+    of moved particles once), and its held collider distances shrink to the new distances.
     """
     for i in range(n):
         if not moved[i]:
@@ -166,10 +167,12 @@ def tighten_held(x, radius, n, moved, count, row, dist, held_wall, lo, hi, obsta
                     held_wall[i, slot] = phi if phi > radius[i] else 0.0
         for s in range(count[i]):
             k = row[i, s]
-            d = distance(x, i, k)
-            if d < dist[i, s]:
-                dist[i, s] = d
-                dist[k, held_slot(k, i, count, row)] = d
+            if moved[k] and k < i:
+                continue  # done from k's side
+            change = distance(x, i, k) - distance(before, i, k)
+            rest = max(dist[i, s] + change, 0.0)
+            dist[i, s] = rest
+            dist[k, held_slot(k, i, count, row)] = rest
 
 
 @njit(inline="always")

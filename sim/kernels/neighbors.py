@@ -128,7 +128,7 @@ def _gather1(arr, order, n, tmp1):
 
 @njit()
 def permute_particles(order, n, tmp3, tmp1, x, x_prev, x_pred, v, v_held, mass, inv_mass, radius, flags, level,
-                      cooldown, x_frame, r_frame, calm, surface):  # fmt: skip
+                      cooldown, x_frame, r_frame, calm, surface, v_start):  # fmt: skip
     """Reorder the first ``n`` rows of every particle array so that row p takes row ``order[p]``.
 
     Used to keep particles sorted by grid cell, so neighbours sit close together in memory.
@@ -148,6 +148,7 @@ def permute_particles(order, n, tmp3, tmp1, x, x_prev, x_pred, v, v_held, mass, 
     _gather1(r_frame, order, n, tmp1)
     _gather1(calm, order, n, tmp1)
     _gather1(surface, order, n, tmp1)
+    _gather3(v_start, order, n, tmp3)
     for p in range(n):
         tmp1[p] = flags[order[p]]
     for p in range(n):

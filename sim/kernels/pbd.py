@@ -328,8 +328,8 @@ def project_colliders(pos, n, radius, lo, hi, obstacles, held_wall, has_bucket, 
 
 @pnjit()
 def update_velocities(x_pred, x_prev, n, dt, max_speed, sleep_speed, bucket_contact, v, v_held, x, flags, moved,
-                      radius, lo, hi, obstacles, held_wall, has_bucket, bucket_boxes, b_rot, b_trans, wall_n,
-                      wall_t):  # fmt: skip
+                      settle, v_start, radius, lo, hi, obstacles, held_wall, has_bucket, bucket_boxes, b_rot, b_trans,
+                      wall_n, wall_t):  # fmt: skip
     """Project out of the colliders, then ``v = (x_pred - x_prev) / dt`` (clamped) and ``x = x_pred``.
 
     The projection (:func:`project_colliders`, fused here to save a pass over the particles)
@@ -348,6 +348,11 @@ def update_velocities(x_pred, x_prev, n, dt, max_speed, sleep_speed, bucket_cont
         v, v_held: outputs [m/s], (>= n, 3).
         x: positions [m], (>= n, 3): start of the substep on entry, ``x_pred`` on return.
         flags, moved: a particle whose position changes gets the bit ``moved`` in ``flags``.
+        settle, v_start: a particle with the bit ``settle`` (set by an adaptivity pass around
+            the particles it changed, for one frame) that would end the substep faster than it
+            started, ``v_start`` (>= n, 3) [m/s], moves to ``x_pred`` but keeps ``v_start``:
+            the substeps resolve what the change left unbalanced without turning it into
+            kinetic energy (the paper's energy-neutral step).
         radius, lo, hi, obstacles, has_bucket, bucket_boxes, b_rot, b_trans, wall_n, wall_t: the
             colliders at the end of the substep (see :func:`project_colliders`).
     """
@@ -362,7 +367,13 @@ def update_velocities(x_pred, x_prev, n, dt, max_speed, sleep_speed, bucket_cont
         vy = (x_pred[i, 1] - x_prev[i, 1]) * inv_dt
         vz = (x_pred[i, 2] - x_prev[i, 2]) * inv_dt
         speed = math.sqrt(vx * vx + vy * vy + vz * vz)
-        if speed < sleep_speed and bucket_contact[i] <= 0.0:
+        settling = (flags[i] & settle) != 0 and (
+            speed * speed > v_start[i, 0] ** 2 + v_start[i, 1] ** 2 + v_start[i, 2] ** 2
+        )
+        if settling:
+            for a in range(3):
+                v[i, a] = v_start[i, a]
+        elif speed < sleep_speed and bucket_contact[i] <= 0.0:
             v_held[i, 0] = vx
             v_held[i, 1] = vy
             v_held[i, 2] = vz

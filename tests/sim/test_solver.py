@@ -32,6 +32,25 @@ def test_overlap_without_pre_stabilization_pushes_apart_conserving_momentum():
     np.testing.assert_allclose(s.momentum(), 0.0, atol=1e-12)
 
 
+def test_settling_particles_move_apart_without_gaining_speed_for_one_frame():
+    """FLAG_SETTLE (set by adaptivity around its changes): the overlap resolves, the particles
+    keep their velocities until the frame ends; afterwards contacts make velocity again."""
+    from sim.state import FLAG_SETTLE
+
+    s = _box_sim(gravity=0.0, sleep_speed=0.0)
+    r = s.params.radius
+    s.add_particles([[1.0, 1.0, 0.5], [1.0 + 1.2 * r, 1.0, 0.5]], v=[[0.0, 0.1, 0.0], [0.0, 0.1, 0.0]])
+    s.state.flags[:2] |= FLAG_SETTLE
+    s.settle_pending = True
+    s.step(1)
+    assert np.linalg.norm(s.lr.x[0] - s.lr.x[1]) > 1.9 * r  # the overlap was resolved ...
+    np.testing.assert_array_equal(s.lr.v, [[0.0, 0.1, 0.0], [0.0, 0.1, 0.0]])  # ... without velocity
+    assert not np.any(s.state.flags[:2] & FLAG_SETTLE) and not s.settle_pending
+    s.state.x[1, 0] = s.state.x[0, 0] + 1.2 * r  # a new overlap, not settling: pushed apart
+    s.step(1)
+    assert abs(s.lr.v[0, 0]) > 0.1
+
+
 def test_resting_particle_stays_at_rest_on_the_floor():
     s = _box_sim()
     r = s.params.radius
