@@ -116,7 +116,8 @@ class Adaptivity:
         self._due = False
         held = (st.held_count, st.held_row, st.held_dist)
         walls = (st.held_wall, s.domain_lo, s.domain_hi, s.obstacles)
-        update_held(st.x, st.v, st.radius, n, *held, p.adaptive_merge_speed)
+        update_held(st.x, st.v, st.radius, n, *held, p.adaptive_merge_speed,
+                    p.adaptive_merge_speed * p.adaptive_interval * p.frame_dt)  # fmt: skip
         update_walls(st.x, st.radius, n, *walls)
         g.sort(st.x, n)
         cells = (g.origin, g.inv_h, g.dims, g.start, g.order, self.search)

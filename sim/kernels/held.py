@@ -90,13 +90,15 @@ def distance(x, i, k):
 
 
 @pnjit()
-def update_held(x, v, radius, n, count, row, dist, part_speed):
-    """Once per frame: held overlaps follow their centres apart, finished holds end.
+def update_held(x, v, radius, n, count, row, dist, part_speed, release):
+    """Once per pass: held overlaps follow their centres apart, finished holds end.
 
     An overlap (rest distance below r_i + r_j) takes max(rest, min(d, r_i + r_j)) and ends at
-    r_i + r_j; a gap (rest distance above it) ends once d exceeds it by ``TOUCH_TOLERANCE`` or
-    the two move apart faster than ``part_speed`` [m/s] (a gap holds a packing at rest; in a
-    flow it would make the merged particle act bigger than it is).
+    r_i + r_j; a gap (rest distance above it) ends once d exceeds it by ``TOUCH_TOLERANCE``,
+    and while the two move relative to each other faster than ``part_speed`` [m/s] it shrinks
+    by ``release`` [m] (the distance that speed covers between passes) and ends at r_i + r_j:
+    a gap holds a packing at rest, in a flow it would make the merged particle act bigger than
+    it is, and ending it at once would drop what it carries.
     Both sides compute the same from the same positions, so the entries stay symmetric; each
     particle writes only its own entries (race-free).
     """
@@ -112,7 +114,10 @@ def update_held(x, v, radius, n, count, row, dist, part_speed):
                 keep = rest < natural
             else:
                 dv2 = (v[i, 0] - v[k, 0]) ** 2 + (v[i, 1] - v[k, 1]) ** 2 + (v[i, 2] - v[k, 2]) ** 2
-                keep = d <= rest * (1.0 + TOUCH_TOLERANCE) and dv2 <= part_speed * part_speed
+                keep = d <= rest * (1.0 + TOUCH_TOLERANCE)  # still in touch
+                if dv2 > part_speed * part_speed:
+                    rest = max(rest - release, natural)
+                    keep = keep and rest > natural
             if keep:
                 dist[i, s] = rest
                 s += 1

@@ -18,22 +18,46 @@ def test_held_overlap_only_opens_and_a_gap_ends_when_the_pair_parts():
     assert hold(0, 1, 0.015, count, row, dist)  # overlap: natural distance 0.02
     assert hold(0, 2, 0.06, count, row, dist)  # gap: a neighbour that leaned on a bigger particle
     x[1, 0] = 0.017  # the overlap opens a little: the rest distance follows
-    update_held(x, v, radius, 3, count, row, dist, 0.05)
+    update_held(x, v, radius, 3, count, row, dist, 0.05, 1.0)
     assert count[0] == 2 and dist[0, 0] == dist[1, 0] == 0.017
     x[1, 0] = 0.016  # and does not come back
-    update_held(x, v, radius, 3, count, row, dist, 0.05)
+    update_held(x, v, radius, 3, count, row, dist, 0.05, 1.0)
     assert dist[0, 0] == 0.017
     x[1, 0] = 0.021  # opened past r_i + r_j: the hold ends on both sides
     x[2, 1] = 0.06005  # the gap neighbour stays in touch (within the tolerance)
-    update_held(x, v, radius, 3, count, row, dist, 0.05)
+    update_held(x, v, radius, 3, count, row, dist, 0.05, 1.0)
     assert count[1] == 0 and count[0] == 1 and row[0, 0] == 2 and dist[2, 0] == 0.06
     v[2, 0] = 0.06  # sliding away faster than the parting speed
-    update_held(x, v, radius, 3, count, row, dist, 0.05)
+    update_held(x, v, radius, 3, count, row, dist, 0.05, 1.0)
     assert count.sum() == 0
     assert hold(0, 2, 0.06, count, row, dist)
     v[2, 0] = 0.0
     x[2, 1] = 0.07  # parted
-    update_held(x, v, radius, 3, count, row, dist, 0.05)
+    update_held(x, v, radius, 3, count, row, dist, 0.05, 1.0)
+    assert count.sum() == 0
+
+
+def test_a_gap_in_a_flow_shrinks_by_the_release_per_pass():
+    x = np.array([[0.0, 0.0, 0.0], [0.0, 0.03, 0.0]])
+    radius = np.full(2, 0.01)
+    v = np.array([[0.0, 0.0, 0.0], [0.06, 0.0, 0.0]])  # sliding past faster than the parting speed
+    count, row, dist = _arrays(2)
+    assert hold(0, 1, 0.03, count, row, dist)
+    update_held(x, v, radius, 2, count, row, dist, 0.05, 0.004)
+    assert count.tolist() == [1, 1] and dist[0, 0] == dist[1, 0] == 0.026  # it keeps carrying, less
+    x[1, 1] = 0.026  # the neighbour follows it down
+    v[1, 0] = 0.01  # slow again: the rest distance stays
+    update_held(x, v, radius, 2, count, row, dist, 0.05, 0.004)
+    assert dist[0, 0] == 0.026
+    v[1, 0] = 0.06
+    update_held(x, v, radius, 2, count, row, dist, 0.05, 0.004)
+    assert dist[0, 0] == dist[1, 0] == 0.022
+    x[1, 1] = 0.022
+    update_held(x, v, radius, 2, count, row, dist, 0.05, 0.004)
+    assert count.sum() == 0  # down to r_i + r_j: it ends
+    assert hold(0, 1, 0.03, count, row, dist)
+    x[1, 1] = 0.031  # a neighbour that does not follow has parted: the hold ends
+    update_held(x, v, radius, 2, count, row, dist, 0.05, 0.004)
     assert count.sum() == 0
 
 
