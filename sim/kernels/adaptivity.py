@@ -223,48 +223,54 @@ def _surface_offset(i, x, radius, px, py, pz, box, reach_r, a0, a1, b0, b1, c0, 
     sxy = 0.0
     sxz = 0.0
     syz = 0.0
-    for image in range(6):  # 0: the neighbours themselves; 1-5: their mirrors in a nearby wall
+    # bit 0: the neighbours themselves; bits 1-5: their mirrors in the walls x-, x+, y-, y+ and
+    # the floor (no ceiling) within the box; the mirrors come from the same cells
+    images = 1
+    for image in range(1, 6):
         axis = (image - 1) // 2
-        side = (image - 1) % 2
-        wall = 0.0
-        if image > 0:
-            if axis == 2 and side == 1:
-                continue  # no ceiling
-            wall = lo[axis] if side == 0 else hi[axis]
-            p_axis = px if axis == 0 else (py if axis == 1 else pz)
-            if abs(p_axis - wall) > box:
-                continue
-        # the mirror images of the neighbours near a wall come from the same cells
-        for a in range(a0, a1 + 1):
-            for b in range(b0, b1 + 1):
-                base = (a * dims[1] + b) * dims[2]
-                for s in range(start[base + c0], start[base + c1 + 1]):
-                    j = order[s]
-                    if image == 0 and j == i:
+        wall = lo[axis] if image % 2 == 1 else hi[axis]
+        p_axis = px if axis == 0 else (py if axis == 1 else pz)
+        if abs(p_axis - wall) <= box:
+            images |= 1 << image
+    ri = radius[i]
+    for a in range(a0, a1 + 1):
+        for b in range(b0, b1 + 1):
+            base = (a * dims[1] + b) * dims[2]
+            for s in range(start[base + c0], start[base + c1 + 1]):
+                j = order[s]
+                xj = x[j, 0]
+                yj = x[j, 1]
+                zj = x[j, 2]
+                rj = radius[j]
+                near = ri + rj + shell
+                # a neighbour bigger than i counts while its centre is within reach plus the
+                # difference of the radii (its near side is where a same-size one would be)
+                lim = reach_r + max(rj - ri, 0.0)
+                for image in range(6):
+                    if not (images >> image) & 1 or (image == 0 and j == i):
                         continue
-                    dx = x[j, 0] - px
-                    dy = x[j, 1] - py
-                    dz = x[j, 2] - pz
-                    if image > 0:
-                        if axis == 0:
-                            dx = 2.0 * wall - x[j, 0] - px
-                        elif axis == 1:
-                            dy = 2.0 * wall - x[j, 1] - py
-                        else:
-                            dz = 2.0 * wall - x[j, 2] - pz
+                    dx = xj - px
+                    dy = yj - py
+                    dz = zj - pz
+                    if image == 1:
+                        dx = 2.0 * lo[0] - xj - px
+                    elif image == 2:
+                        dx = 2.0 * hi[0] - xj - px
+                    elif image == 3:
+                        dy = 2.0 * lo[1] - yj - py
+                    elif image == 4:
+                        dy = 2.0 * hi[1] - yj - py
+                    elif image == 5:
+                        dz = 2.0 * lo[2] - zj - pz
                     d2 = dx * dx + dy * dy + dz * dz
-                    near = radius[i] + radius[j] + shell
                     if d2 < near * near and d2 > 0.0:
                         d = math.sqrt(d2)
-                        sin_t = min(radius[j] / d, 1.0)
+                        sin_t = min(rj / d, 1.0)
                         omega = 1.0 - math.sqrt(1.0 - sin_t * sin_t)  # solid angle / 2 pi
                         wx += omega * dx / d
                         wy += omega * dy / d
                         wz += omega * dz / d
                         wsum += omega
-                    # a neighbour bigger than i counts while its centre is within reach plus the
-                    # difference of the radii (its near side is where a same-size one would be)
-                    lim = reach_r + max(radius[j] - radius[i], 0.0)
                     if d2 >= lim * lim:
                         continue
                     cnt += 1
