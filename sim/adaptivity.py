@@ -124,13 +124,20 @@ class Adaptivity:
         column_extent(st.x, st.radius, n, s.domain_lo, self.column, self.tops, self.bottoms)
         b = s.bucket
         has_bucket = b is not None
+        # the boundary band around the bucket covers its travel until the next pass
+        bucket_reach = p.adaptive_bucket_reach * p.radius
+        if has_bucket:
+            boxes = s._bucket_boxes
+            arm = float(np.max(np.linalg.norm(boxes[:, :3], axis=1) + np.linalg.norm(boxes[:, 3:], axis=1)))
+            speed = float(np.linalg.norm(b.velocity)) + abs(b.pitch_rate) * arm
+            bucket_reach += speed * p.adaptive_interval * p.frame_dt
         self.n_classified = classify(
             st.x, st.v, st.radius, st.cooldown, n, g.origin, g.inv_h, g.dims, g.start, g.order, self.seed,
             self.reach, 2.0 * p.radius, s.max_radius, s.domain_lo, s.domain_hi, self.tops, self.bottoms, self.column,
             p.adaptive_surface_depth * p.radius, p.adaptive_isolated,
             p.adaptive_split_offset, p.adaptive_merge_offset, p.adaptive_planar_ratio, p.adaptive_merge_speed,
             has_bucket, s._bucket_boxes, b.rotation if has_bucket else s._eye,
-            b.position if has_bucket else s._zero3, p.adaptive_bucket_reach * p.radius, st.surface, self.status,
+            b.position if has_bucket else s._zero3, bucket_reach, st.surface, self.status,
         )  # fmt: skip
         self.seed[:] = 0
         self.status[:n][(self.status[:n] == MERGEABLE) & (calm < p.adaptive_calm_time)] = NEUTRAL

@@ -124,7 +124,8 @@ class SimParams:
     adaptive_merge_speed: float = _f(0.05, 0.0, 10.0)
     """Only particles slower than this, pairs whose velocities differ less, merge [m/s]."""
     adaptive_bucket_reach: float = _f(3.0, 0.0, 100.0)
-    """Particles within this many base radii of the bucket are boundary (dimensionless)."""
+    """Particles within this many base radii of the bucket, plus the distance the bucket moves
+    until the next pass, are boundary (dimensionless)."""
     adaptive_merge_room: float = _f(0.0, 0.0, 1e3)
     """If positive, a pair merges only if the merged sphere overlaps every other neighbour of
     the pair by at most this many base radii (0: no limit)."""
@@ -139,9 +140,9 @@ class SimParams:
     and new velocities): the packing settles into the change without velocity, the paper's
     energy-neutral step (see ``sim.kernels.pbd.update_velocities``); 0 for only the particles
     sharing an adaptivity grid cell with a change."""
-    adaptive_interval: int = _i(2, 1, 60)
-    """Frames from one adaptivity pass to the next (a pass runs after frames divisible by it); 2
-    halves the cost of the passes and measured as good as 1 in counts and pile shape."""
+    adaptive_interval: int = _i(4, 1, 60)
+    """Frames from one adaptivity pass to the next (a pass runs after frames divisible by it); 4
+    measured as good as 1 in counts, pile shape and energy, at less than half the cost."""
 
     # --- high-resolution grains --------------------------------------------------------------
     hr_per_lr: int = _i(20, 0, 64)
