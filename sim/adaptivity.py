@@ -116,8 +116,10 @@ class Adaptivity:
         self._due = False
         held = (st.held_count, st.held_row, st.held_dist)
         walls = (st.held_wall, s.domain_lo, s.domain_hi, s.obstacles)
-        update_held(st.x, st.v, st.radius, n, *held, p.adaptive_merge_speed,
-                    p.adaptive_merge_speed * p.adaptive_interval * p.frame_dt)  # fmt: skip
+        # a held gap in a flow shrinks by what the merge speed covers in one substep per pass:
+        # gently enough that what it carries does not drop (measured: a pass's worth, 3.3 mm,
+        # dropped loaded neighbours near the bucket with 0.4 J)
+        update_held(st.x, st.v, st.radius, n, *held, p.adaptive_merge_speed, p.adaptive_merge_speed * p.dt)
         update_walls(st.x, st.radius, n, *walls)
         g.sort(st.x, n)
         cells = (g.origin, g.inv_h, g.dims, g.start, g.order, self.search)

@@ -96,9 +96,9 @@ def update_held(x, v, radius, n, count, row, dist, part_speed, release):
     An overlap (rest distance below r_i + r_j) takes max(rest, min(d, r_i + r_j)) and ends at
     r_i + r_j; a gap (rest distance above it) ends once d exceeds it by ``TOUCH_TOLERANCE``,
     and while the two move relative to each other faster than ``part_speed`` [m/s] it shrinks
-    by ``release`` [m] (the distance that speed covers between passes) and ends at r_i + r_j:
-    a gap holds a packing at rest, in a flow it would make the merged particle act bigger than
-    it is, and ending it at once would drop what it carries.
+    by ``release`` [m] and ends at r_i + r_j: a gap holds a packing at rest, in a flow it would
+    make the merged particle act bigger than it is, and ending it at once would drop what it
+    carries.
     Both sides compute the same from the same positions, so the entries stay symmetric; each
     particle writes only its own entries (race-free).
     """
