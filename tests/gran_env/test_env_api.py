@@ -218,3 +218,42 @@ def test_human_mode_names_the_extra_when_pygame_is_missing(monkeypatch):
         env.reset(seed=0)
     monkeypatch.undo()
     env.close()
+
+
+def test_adaptive_env_keeps_its_contracts_and_merges(make_env):
+    """``adaptive=True``: checker, seeded bit-identical rollouts, mass bookkeeping, no particle
+    inside the bucket or the floor, fewer LR particles (under 60 % once the bed rests)."""
+    env = make_env(adaptive=True)
+    with warnings.catch_warnings(record=True) as record:
+        warnings.simplefilter("always")
+        gym_check_env(env.unwrapped, skip_render_check=True)
+    assert [str(w.message) for w in record] == []
+    keys = ("mass_in_bucket", "mass_dumped", "mass_spilled", "mass_in_bed")
+    runs = []
+    for _ in range(2):
+        env = make_env(adaptive=True, max_episode_steps=1000)
+        obs, info = env.reset(seed=3)
+        n0, total0 = env.unwrapped.sim.lr.n, info["total_mass"]
+        lr_mass0 = env.unwrapped.sim.lr.mass.sum()
+        env.action_space.seed(3)
+        trace = []
+        for _ in range(150):
+            obs, r, term, trunc, info = env.step(env.action_space.sample())
+            assert sum(info[k] for k in keys) == info["total_mass"]
+            assert env.unwrapped.sim.lr.mass.sum() == pytest.approx(lr_mass0, rel=1e-12)
+            # the four reported parts are each rounded to the task's 2^-32 kg grid
+            assert info["total_mass"] == pytest.approx(total0, abs=4 * 2.0**-32)
+            trace.append((obs["heightmap"].copy(), r))
+            assert not (term or trunc)
+        runs.append(trace)
+        s = env.unwrapped.sim
+        assert s.lr.n < n0 and max(s.stats()["n_lr_per_level"]) >= 1
+        assert np.all(s.bucket.signed_distance(s.lr.x) >= s.lr.radius * 0.99)
+        assert np.all(s.lr.x[:, 2] >= s.lr.radius - 1e-9)
+    for (h0, r0), (h1, r1) in zip(*runs, strict=True):
+        assert np.array_equal(h0, h1) and r0 == r1
+    env = make_env(adaptive=True)  # a bucket held still: the resting bed merges
+    env.reset(seed=3)
+    for _ in range(25):
+        env.step(np.zeros(3, dtype=np.float32))
+    assert env.unwrapped.sim.lr.n < 0.6 * n0
