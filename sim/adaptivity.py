@@ -19,8 +19,6 @@ import numpy as np
 from sim.errors import SimulationError
 from sim.kernels.adaptivity import (
     BOUNDARY,
-    MERGEABLE,
-    NEUTRAL,
     classify,
     column_extent,
     compact,
@@ -134,15 +132,15 @@ class Adaptivity:
             speed = float(np.linalg.norm(b.velocity)) + abs(b.pitch_rate) * arm
             bucket_reach += speed * p.adaptive_interval * p.frame_dt
         self.n_classified = classify(
-            st.x, st.v, st.radius, st.cooldown, n, g.origin, g.inv_h, g.dims, g.start, g.order, self.seed,
-            self.reach, 2.0 * p.radius, s.max_radius, s.domain_lo, s.domain_hi, self.tops, self.bottoms, self.column,
+            st.x, st.v, st.radius, st.mass, st.cooldown, st.calm, n, g.origin, g.inv_h, g.dims, g.start, g.order,
+            self.seed, self.reach, 2.0 * p.radius, s.max_radius, s.domain_lo, s.domain_hi,
+            p.base_mass * 1.0000001, p.adaptive_calm_time, self.tops, self.bottoms, self.column,
             p.adaptive_surface_depth * p.radius, p.adaptive_isolated,
             p.adaptive_split_offset, p.adaptive_merge_offset, p.adaptive_planar_ratio, p.adaptive_merge_speed,
             has_bucket, s._bucket_boxes, b.rotation if has_bucket else s._eye,
             b.position if has_bucket else s._zero3, bucket_reach, st.surface, self.status,
         )  # fmt: skip
         self.seed[:] = 0
-        self.status[:n][(self.status[:n] == MERGEABLE) & (calm < p.adaptive_calm_time)] = NEUTRAL
         nbr = (s.grid.nbr, s.grid.count)
         scratch = (self.dead, self.second_child, self.cand, self.touched, self.load)
         wall_scratch = (self.wall_touched, self.wall_load)
@@ -171,6 +169,7 @@ class Adaptivity:
             st.x_frame[n:new_n] = st.x_frame[:n][heavy]
             st.r_frame[n:new_n] = st.r_frame[:n][heavy]
             st.calm[n:new_n] = st.calm[:n][heavy]
+            st.surface[n:new_n] = np.nan  # examined afresh
             self.n_splits = new_n - n
             self.n_unheld += lost
             st.n = n = new_n

@@ -41,9 +41,9 @@ class ParticleState:
         calm: how long the particle has been slower than ``SimParams.adaptive_merge_speed`` [s],
             shape (capacity,), float64 (counted by the adaptivity passes).
         surface: the surface offset of the particle's last classification (dimensionless, inf for
-            an isolated particle or a flat neighbourhood), shape (capacity,), float64; derived data
-            the adaptivity passes keep to reclassify only where something moved (not in
-            :meth:`snapshot`).
+            an isolated particle or a flat neighbourhood, NaN if it was not examined), shape
+            (capacity,), float64; derived data the adaptivity passes keep to reclassify only
+            where something moved (not in :meth:`snapshot`).
         held_count: number of held contacts, shape (capacity,), int64 (see ``sim.kernels.held``).
         held_row: their partner rows, shape (capacity, HELD_SLOTS), int64.
         held_dist: their rest distances [m], shape (capacity, HELD_SLOTS), float64.
@@ -79,7 +79,7 @@ class ParticleState:
         self.level = np.zeros(capacity, dtype=np.int8)
         self.cooldown = np.zeros(capacity)
         self.calm = np.zeros(capacity)
-        self.surface = np.full(capacity, np.inf)
+        self.surface = np.full(capacity, np.nan)
         self.held_count = np.zeros(capacity, dtype=np.int64)
         self.held_row = np.zeros((capacity, HELD_SLOTS), dtype=np.int64)
         self.held_dist = np.zeros((capacity, HELD_SLOTS))
@@ -130,7 +130,7 @@ class ParticleState:
         self.level[s] = 0
         self.cooldown[s] = 0.0
         self.calm[s] = 0.0
-        self.surface[s] = np.inf
+        self.surface[s] = np.nan
         self.held_count[s] = 0
         self.held_wall[s] = 0.0
         self.n += k

@@ -123,7 +123,8 @@ def _any_seed(seed, a0, a1, b0, b1, c0, c1, dims):
 
 
 @pnjit()
-def classify(x, v, radius, cooldown, n, origin, inv_h, dims, start, order, seed, reach, shell, r_max, lo, hi,
+def classify(x, v, radius, mass, cooldown, calm, n, origin, inv_h, dims, start, order, seed, reach, shell, r_max,
+             lo, hi, heavy_mass, calm_time,
              tops, bottoms, column, surface_depth, n_isolated, split_offset, merge_offset, planar_ratio, merge_speed,
              has_bucket, bucket_boxes, b_rot, b_trans, bucket_reach, surface, status):  # fmt: skip
     """Classify every LR particle as boundary, neutral or mergeable.
@@ -142,16 +143,19 @@ def classify(x, v, radius, cooldown, n, origin, inv_h, dims, start, order, seed,
     within ``bucket_reach`` of the bucket. The floor and the container walls continue the
     material: neighbours are mirrored across a wall, so a particle resting on them is not a
     surface particle. A non-boundary particle is *mergeable* if that length is below
-    ``merge_offset`` (hysteresis), it is slower than ``merge_speed`` and its cool-down is over;
-    otherwise it is *neutral*.
+    ``merge_offset`` (hysteresis), it is slower than ``merge_speed`` and has been slow for
+    ``calm_time`` [s] (``calm``); otherwise it is *neutral*. A particle in its cool-down, or one
+    neither heavier than ``heavy_mass`` [kg] (it could split) nor calm (it could merge), is
+    neutral without being examined.
 
     Tests (a)-(c) depend only on the positions and radii around the particle, so they are
     recomputed only for particles whose neighbourhood holds a cell flagged in ``seed`` (a
     particle moved, appeared or disappeared there since the last pass); the others keep their
-    ``surface`` value, which makes the result the same as a full classification.
+    ``surface`` value (NaN: not examined last time, so it is now), which makes the result the
+    same as a full classification.
 
     Args:
-        x, v, radius, cooldown: LR state (>= n rows).
+        x, v, radius, mass, cooldown, calm: LR state (>= n rows).
         origin, inv_h, dims, start, order: an LR grid sorted on ``x`` (any cell size; each
             particle scans the cells its reach spans).
         seed: (n_cells,) uint8, the changed cells (all ones for a full classification).
@@ -172,6 +176,11 @@ def classify(x, v, radius, cooldown, n, origin, inv_h, dims, start, order, seed,
     """
     examined = 0
     for i in prange(n):
+        if cooldown[i] > 0.0 or not (mass[i] > heavy_mass or calm[i] >= calm_time):
+            # can neither split nor merge: not examined (its offset is recomputed when it can)
+            surface[i] = math.nan
+            status[i] = NEUTRAL
+            continue
         reach_r = reach * radius[i]
         box = max(reach_r + max(r_max - radius[i], 0.0), radius[i] + r_max + shell)
         px = x[i, 0]
@@ -179,7 +188,7 @@ def classify(x, v, radius, cooldown, n, origin, inv_h, dims, start, order, seed,
         pz = x[i, 2]
         a0, b0, c0 = cell_coords(px - box, py - box, pz - box, origin, inv_h, dims)
         a1, b1, c1 = cell_coords(px + box, py + box, pz + box, origin, inv_h, dims)
-        if _any_seed(seed, a0, a1, b0, b1, c0, c1, dims):
+        if math.isnan(surface[i]) or _any_seed(seed, a0, a1, b0, b1, c0, c1, dims):
             examined += 1
             surface[i] = _surface_offset(i, x, radius, px, py, pz, box, reach_r, a0, a1, b0, b1, c0, c1, dims, start,
                                          order, shell, lo, hi, n_isolated, planar_ratio)  # fmt: skip
@@ -195,7 +204,7 @@ def classify(x, v, radius, cooldown, n, origin, inv_h, dims, start, order, seed,
             speed = math.sqrt(v[i, 0] ** 2 + v[i, 1] ** 2 + v[i, 2] ** 2)
             # hysteresis in depth as well: a merge raises the particle's top by up to a radius
             deep = inside > surface_depth + 2.0 * radius[i]
-            if (offset < merge_offset or deep) and speed < merge_speed and cooldown[i] <= 0.0:
+            if (offset < merge_offset or deep) and speed < merge_speed and calm[i] >= calm_time:
                 st = MERGEABLE
         if st != BOUNDARY and has_bucket:
             phi, _, _, _ = rigid_sdf(px, py, pz, bucket_boxes, b_rot, b_trans)

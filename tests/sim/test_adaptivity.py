@@ -223,12 +223,13 @@ def test_classifying_only_where_something_moved_matches_a_full_classification(na
         a, b = (s.adaptivity for s in runs)
         n = runs[0].state.n
         ran = b.n_classified > 0  # a pass ran (not every frame has one, and a pass may be skipped)
-        assert runs[1].state.n == n and b.n_classified in (0, before) and a.n_skipped == b.n_skipped
+        # the full classification examines every particle that could split or merge
+        assert runs[1].state.n == n and b.n_classified <= before and a.n_skipped == b.n_skipped
         np.testing.assert_array_equal(a.status[:n], b.status[:n])
         np.testing.assert_array_equal(runs[0].state.x[:n], runs[1].state.x[:n])
         # rows renumbered between passes sum their neighbours in another order: equal to rounding
         np.testing.assert_allclose(runs[0].state.surface[:n], runs[1].state.surface[:n], rtol=1e-12, atol=0)
-        partial += ran and a.n_classified < before
+        partial += ran and a.n_classified < b.n_classified
     assert partial >= 3  # the incremental path was exercised
 
 
