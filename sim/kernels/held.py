@@ -27,6 +27,7 @@ from numba import prange
 
 from sim._jit import njit, pnjit
 from sim.kernels.geometry import boxes_sdf
+from sim.kernels.neighbors import gather_rows
 
 #: A neighbour counts as touching when its centre distance is below the rest distance times
 #: (1 + TOUCH_TOLERANCE); the same margin ends a held gap.
@@ -145,12 +146,7 @@ def permute_held(order, n, rank, count, row, dist, held_wall, count_tmp, row_tmp
         for s in range(count_tmp[p]):
             row[p, s] = row_tmp[p, s]
             dist[p, s] = dist_tmp[p, s]
-    for p in range(n):
-        for s in range(6):
-            dist_tmp[p, s] = held_wall[order[p], s]
-    for p in range(n):
-        for s in range(6):
-            held_wall[p, s] = dist_tmp[p, s]
+    gather_rows(held_wall, order, n, dist_tmp)
 
 
 @njit()

@@ -109,13 +109,16 @@ def build_neighbor_lists(x, radius, n, origin, inv_h, dims, start, order, identi
 
 
 @njit(inline="always")
-def _gather3(arr, order, n, tmp3):
+def gather_rows(arr, order, n, tmp):
+    """Row p of ``arr`` (>= n, k) takes row ``order[p]``, for p < n; ``tmp`` (>= n, >= k) is scratch."""
+    k = arr.shape[1]
     for p in range(n):
         q = order[p]
-        tmp3[p, 0] = arr[q, 0]
-        tmp3[p, 1] = arr[q, 1]
-        tmp3[p, 2] = arr[q, 2]
-    arr[:n] = tmp3[:n]
+        for a in range(k):
+            tmp[p, a] = arr[q, a]
+    for p in range(n):
+        for a in range(k):
+            arr[p, a] = tmp[p, a]
 
 
 @njit(inline="always")
@@ -135,20 +138,20 @@ def permute_particles(order, n, tmp3, tmp1, x, x_prev, x_pred, v, v_held, mass, 
     ``tmp3`` (>= n, 3) and ``tmp1`` (>= n,) float64 are scratch; the integer fields pass through
     ``tmp1`` exactly (int32 and int8 values are exact in float64).
     """
-    _gather3(x, order, n, tmp3)
-    _gather3(x_prev, order, n, tmp3)
-    _gather3(x_pred, order, n, tmp3)
-    _gather3(v, order, n, tmp3)
-    _gather3(v_held, order, n, tmp3)
+    gather_rows(x, order, n, tmp3)
+    gather_rows(x_prev, order, n, tmp3)
+    gather_rows(x_pred, order, n, tmp3)
+    gather_rows(v, order, n, tmp3)
+    gather_rows(v_held, order, n, tmp3)
     _gather1(mass, order, n, tmp1)
     _gather1(inv_mass, order, n, tmp1)
     _gather1(radius, order, n, tmp1)
     _gather1(cooldown, order, n, tmp1)
-    _gather3(x_frame, order, n, tmp3)
+    gather_rows(x_frame, order, n, tmp3)
     _gather1(r_frame, order, n, tmp1)
     _gather1(calm, order, n, tmp1)
     _gather1(surface, order, n, tmp1)
-    _gather3(v_start, order, n, tmp3)
+    gather_rows(v_start, order, n, tmp3)
     for p in range(n):
         tmp1[p] = flags[order[p]]
     for p in range(n):
