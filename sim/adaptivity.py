@@ -51,6 +51,9 @@ class Adaptivity:
         self.reach = 3.0  # classification neighbourhood, in each particle's radii
         self.grid = NeighborGrid(sim.domain_lo, sim.domain_hi, self.reach * p.radius, cap, 8)
         self.search = 4.0 * sim.max_radius  # how far a changed particle's new overlaps may lie
+        boxes = sim._bucket_boxes  # the bucket's reach from its origin: plate centre plus half diagonal [m]
+        self.bucket_arm = float(np.max(np.linalg.norm(boxes[:, :3], axis=1) + np.linalg.norm(boxes[:, 3:], axis=1),
+                                       initial=0.0))  # fmt: skip
         self.column = p.radius  # side of the columns of the surface depth test [m]
         extent = np.asarray(sim.domain_hi) - np.asarray(sim.domain_lo)
         self.tops = np.zeros(tuple(np.maximum(np.ceil(extent[:2] / self.column).astype(int), 1)))
@@ -127,9 +130,7 @@ class Adaptivity:
         # the boundary band around the bucket covers its travel until the next pass
         bucket_reach = p.adaptive_bucket_reach * p.radius
         if has_bucket:
-            boxes = s._bucket_boxes
-            arm = float(np.max(np.linalg.norm(boxes[:, :3], axis=1) + np.linalg.norm(boxes[:, 3:], axis=1)))
-            speed = float(np.linalg.norm(b.velocity)) + abs(b.pitch_rate) * arm
+            speed = float(np.linalg.norm(b.velocity)) + abs(b.pitch_rate) * self.bucket_arm
             bucket_reach += speed * p.adaptive_interval * p.frame_dt
         self.n_classified = classify(
             st.x, st.v, st.radius, st.mass, st.cooldown, st.calm, n, g.origin, g.inv_h, g.dims, g.start, g.order,
@@ -203,15 +204,16 @@ class Adaptivity:
             # places of the removed partners and split parents)
             changed = pushed | (st.cooldown[:n] == p.adaptive_cooldown)
             st.flags[:n][changed] |= FLAG_MOVED
+            changed &= ~self.dead[:n]
             # the particles near the changes settle into them without gaining kinetic energy
             # during the next frame (sim.kernels.pbd.update_velocities)
             self.near[:] = 0
-            seed_cells(st.x, n, changed & ~self.dead[:n], g.origin, g.inv_h, g.dims, self.near)
+            seed_cells(st.x, n, changed, g.origin, g.inv_h, g.dims, self.near)
             flag_near(st.x, n, p.adaptive_settle_reach * p.radius, g.origin, g.inv_h, g.dims, self.near, st.flags,
                       FLAG_SETTLE)  # fmt: skip
             s.settle_pending = True
             seed_cells(before, n, pushed, *seed)
-            seed_cells(st.x, n, changed & ~self.dead[:n], *seed)  # the next pass looks around them
+            seed_cells(st.x, n, changed, *seed)  # the next pass looks around them
             if self.n_merges:
                 st.n = n = compact((st.x, st.v, st.v_held, st.x_frame), (st.mass, st.inv_mass, st.radius,
                                    st.cooldown, st.r_frame, st.calm, st.surface), st.flags, st.level, *held,
