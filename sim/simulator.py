@@ -94,13 +94,12 @@ class Simulator:
         reach = 2.0 * self.max_radius + self.margin
         self.grid = NeighborGrid(self.domain_lo - reach, self.domain_hi + reach, reach / 2, capacity,
                                  params.max_neighbors, reach=2)  # fmt: skip
-        k = params.max_neighbors
-        self._pair_n = np.zeros((capacity, k))
-        self._pair_t = np.zeros((capacity, k))
-        self._nbr_rest = np.zeros((capacity, k))
-        self._held_in_list = np.zeros((capacity, HELD_SLOTS), dtype=np.bool_)
-        self._held_n = np.zeros((capacity, HELD_SLOTS))
-        self._held_t = np.zeros((capacity, HELD_SLOTS))
+        width = params.max_neighbors + HELD_SLOTS  # the solver's contact lists (see attach_held)
+        self._contact_row = np.zeros((capacity, width), dtype=np.int32)
+        self._contact_count = np.zeros(capacity, dtype=np.int64)
+        self._contact_rest = np.zeros((capacity, width))
+        self._pair_n = np.zeros((capacity, width))
+        self._pair_t = np.zeros((capacity, width))
         self._held_count_tmp = np.zeros(capacity, dtype=np.int64)
         self._held_row_tmp = np.zeros((capacity, HELD_SLOTS), dtype=np.int64)
         self._held_dist_tmp = np.zeros((capacity, HELD_SLOTS))
@@ -218,12 +217,10 @@ class Simulator:
         if self._grid_dirty or max_displacement(s.x_pred, self._x_build, n) > 0.45 * self.margin:
             self._rebuild_neighbors(s.x_pred)
         t_ns = time.perf_counter() - t0
-        g = self.grid
-        common = (s.radius, s.inv_mass, g.nbr, g.count, self._nbr_rest, s.held_count, s.held_row, s.held_dist,
-                  self._held_in_list)  # fmt: skip
+        common = (s.radius, s.inv_mass, self._contact_row, self._contact_count, self._contact_rest)
         colliders = (self.domain_lo, self.domain_hi, p.boundary_friction_static, p.boundary_friction_kinetic,
                      self.obstacles, s.held_wall, has_bucket, self._bucket_boxes)  # fmt: skip
-        acc = (self._pair_n, self._pair_t, self._held_n, self._held_t)
+        acc = (self._pair_n, self._pair_t)
         wall_acc = (self._wall_n, self._wall_t)
         # pre-stabilization: contacts evaluated at the start positions; both start and predicted
         # positions move, so overlaps vanish without velocity
@@ -265,10 +262,13 @@ class Simulator:
         self.n_neighbor_builds += 1
 
     def attach_held(self) -> None:
-        """Give the neighbour lists the current held contacts (after a list build or a pass)."""
+        """Make the solver's contact lists: the neighbour lists and the current held contacts.
+
+        Run after a list build and after every change of the holds (an adaptivity pass).
+        """
         s = self.state
         attach_held(s.n, s.radius, self.grid.nbr, self.grid.count, s.held_count, s.held_row, s.held_dist,
-                    self._nbr_rest, self._held_in_list)  # fmt: skip
+                    self._contact_row, self._contact_count, self._contact_rest)  # fmt: skip
 
     def project_positions(self) -> None:
         """Push the particle positions out of the colliders (positions only, velocities kept)."""

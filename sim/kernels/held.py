@@ -23,6 +23,7 @@ Per particle up to ``HELD_SLOTS`` entries (row, rest distance [m]), kept symmetr
 
 import math
 
+import numpy as np
 from numba import prange
 
 from sim._jit import njit, pnjit
@@ -226,23 +227,33 @@ def update_walls(x, radius, n, held_wall, lo, hi, obstacles):
 
 
 @pnjit()
-def attach_held(n, radius, nbr, nbr_count, count, row, dist, nbr_rest, in_list):
-    """Rest distance of every neighbour-list slot (held or r_i + r_j) and which holds are listed.
+def attach_held(n, radius, nbr, nbr_count, count, row, dist, contact_row, contact_count, contact_rest):
+    """The solver's contact lists: the neighbour list with held rest distances, then the other holds.
 
-    Run after every neighbour-list build and every change of the holds, so the solver reads a
-    contact's rest distance in O(1): ``nbr_rest`` (>= n, K) [m]; ``in_list`` (>= n, HELD_SLOTS)
-    marks the held contacts the list already covers (the solver handles the others apart).
+    Run after every neighbour-list build and every change of the holds. Row ``i`` of
+    ``contact_row`` / ``contact_rest`` (>= n, K + HELD_SLOTS) lists first every neighbour-list
+    entry with its rest distance (the held one, or r_i + r_j) [m], then every held contact the
+    neighbour list does not cover (a held gap wider than the list's margin); ``contact_count``
+    (>= n,) counts them. The solver then reads one list per particle.
     """
     cap = nbr.shape[1]
     for i in prange(n):
-        for s in range(count[i]):
-            in_list[i, s] = False
+        listed = np.uint64(0)  # bit s: held contact s is in the neighbour list (HELD_SLOTS <= 64)
+        c = 0
         for a in range(min(nbr_count[i], cap)):
             j = nbr[i, a]
             rest = radius[i] + radius[j]
             for s in range(count[i]):
                 if row[i, s] == j:
                     rest = dist[i, s]
-                    in_list[i, s] = True
+                    listed |= np.uint64(1) << np.uint64(s)
                     break
-            nbr_rest[i, a] = rest
+            contact_row[i, c] = j
+            contact_rest[i, c] = rest
+            c += 1
+        for s in range(count[i]):
+            if not (listed >> np.uint64(s)) & np.uint64(1):
+                contact_row[i, c] = row[i, s]
+                contact_rest[i, c] = dist[i, s]
+                c += 1
+        contact_count[i] = c

@@ -112,17 +112,15 @@ def _contact(i, j, rest, px, py, pz, pos, ref, six, siy, siz, wi, inv_mass, fric
 
 
 @njit(inline="always")
-def _particle_correction(i, pos, ref, inv_mass, nbr, count, nbr_rest, held_count, held_row, held_dist,
-                         held_in_list, friction, mu_s, mu_k, omega, first, pair_n, pair_t, held_n,
-                         held_t):  # fmt: skip
+def _particle_correction(i, pos, ref, inv_mass, contact_row, contact_count, contact_rest, friction, mu_s, mu_k, omega,
+                         first, pair_n, pair_t):  # fmt: skip
     """Averaged, relaxed correction of particle ``i`` from its particle contacts (Jacobi).
 
     Constraints are evaluated at ``pos``; friction slips are measured from ``ref``. A contact
-    counts once in the average, normal and friction together. ``pair_n`` / ``pair_t`` hold, per
-    neighbour-list slot, the normal correction and the friction applied so far this substep;
-    ``held_n`` / ``held_t`` the same per held-contact slot. A listed contact keeps the centres
-    ``nbr_rest`` apart (r_i + r_j, or the held distance, see ``sim.kernels.held.attach_held``);
-    a held contact missing from the list (``held_in_list`` False) is solved from the held slots.
+    counts once in the average, normal and friction together. The contact list (see
+    ``sim.kernels.held.attach_held``) keeps the centres of ``i`` and ``contact_row[i, a]`` at
+    least ``contact_rest[i, a]`` apart (r_i + r_j, or a held distance); ``pair_n`` / ``pair_t``
+    hold, per slot, the normal correction and the friction applied so far this substep.
     """
     px = pos[i, 0]
     py = pos[i, 1]
@@ -136,19 +134,9 @@ def _particle_correction(i, pos, ref, inv_mass, nbr, count, nbr_rest, held_count
     cz = 0.0
     nc = 0
     reset = friction and first  # the accumulators start afresh every substep
-    for a in range(min(count[i], nbr.shape[1])):
-        active, dx, dy, dz = _contact(i, nbr[i, a], nbr_rest[i, a], px, py, pz, pos, ref, six, siy, siz, wi, inv_mass,
-                                      friction, mu_s, mu_k, reset, pair_n, pair_t, a)  # fmt: skip
-        if active:
-            cx += dx
-            cy += dy
-            cz += dz
-            nc += 1
-    for h in range(held_count[i]):
-        if held_in_list[i, h]:
-            continue
-        active, dx, dy, dz = _contact(i, held_row[i, h], held_dist[i, h], px, py, pz, pos, ref, six, siy, siz, wi,
-                                      inv_mass, friction, mu_s, mu_k, reset, held_n, held_t, h)  # fmt: skip
+    for a in range(contact_count[i]):
+        active, dx, dy, dz = _contact(i, contact_row[i, a], contact_rest[i, a], px, py, pz, pos, ref, six, siy, siz, wi,
+                                      inv_mass, friction, mu_s, mu_k, reset, pair_n, pair_t, a)  # fmt: skip
         if active:
             cx += dx
             cy += dy
@@ -246,8 +234,8 @@ def _collide_point(i, px, py, pz, ri, ref, friction, first,
 
 
 @pnjit()
-def jacobi_pass(src, ref, n, radius, inv_mass, nbr, count, nbr_rest, held_count, held_row, held_dist, held_in_list,
-                friction, mu_s, mu_k, omega, first, pair_n, pair_t, held_n, held_t, lo, hi, wall_mu_s, wall_mu_k,
+def jacobi_pass(src, ref, n, radius, inv_mass, contact_row, contact_count, contact_rest,
+                friction, mu_s, mu_k, omega, first, pair_n, pair_t, lo, hi, wall_mu_s, wall_mu_k,
                 obstacles, held_wall,
                 has_bucket, bucket_boxes, b_rot, b_trans, m_rot, m_trans, bucket_mu_s, bucket_mu_k,
                 wall_n, wall_t, stabilize, shifted, dst):  # fmt: skip
@@ -260,13 +248,12 @@ def jacobi_pass(src, ref, n, radius, inv_mass, nbr, count, nbr_rest, held_count,
         src: positions the constraints are evaluated at [m], (>= n, 3).
         ref: start-of-substep positions, friction slips are measured from them [m], (>= n, 3).
         n: number of live particles. radius [m], inv_mass [1/kg]: (>= n,).
-        nbr, count: neighbour lists from ``build_neighbor_lists``.
-        nbr_rest: rest distance per neighbour slot [m], (>= n, K).
-        held_count, held_row, held_dist, held_in_list: held contacts (``sim.kernels.held``).
+        contact_row, contact_count, contact_rest: the contact lists of
+            ``sim.kernels.held.attach_held``: partner rows (>= n, L), counts (>= n,) and rest
+            distances [m] (>= n, L).
         friction: apply friction (False in pre-stabilization). mu_s, mu_k: particle friction.
         omega: relaxation factor. first: first friction pass of the substep (reset accumulators).
-        pair_n, pair_t: per neighbour slot accumulators [m], (>= n, K).
-        held_n, held_t: per held-contact slot accumulators [m], (>= n, HELD_SLOTS).
+        pair_n, pair_t: per contact slot accumulators [m], (>= n, L).
         lo, hi: container corners [m], (3,); floor z = lo[2], walls at lo/hi in x and y.
         wall_mu_s, wall_mu_k: friction against floor, walls and obstacles.
         obstacles: static axis-aligned boxes (B, 6) = centre, half extents [m].
@@ -281,9 +268,8 @@ def jacobi_pass(src, ref, n, radius, inv_mass, nbr, count, nbr_rest, held_count,
         dst: output positions [m], (>= n, 3); must not alias ``src``.
     """
     for i in prange(n):
-        cx, cy, cz = _particle_correction(i, src, ref, inv_mass, nbr, count, nbr_rest, held_count, held_row,
-                                          held_dist, held_in_list, friction, mu_s, mu_k, omega, first, pair_n,
-                                          pair_t, held_n, held_t)  # fmt: skip
+        cx, cy, cz = _particle_correction(i, src, ref, inv_mass, contact_row, contact_count, contact_rest, friction,
+                                          mu_s, mu_k, omega, first, pair_n, pair_t)  # fmt: skip
         px, py, pz = _collide_point(
             i, src[i, 0] + cx, src[i, 1] + cy, src[i, 2] + cz, radius[i], ref, friction, first,
             lo, hi, wall_mu_s, wall_mu_k, obstacles, held_wall, has_bucket, bucket_boxes, b_rot, b_trans,
