@@ -5,7 +5,10 @@ Usage::
     python -m sim.bench --scene piling --frames 300 --json bench.json
     python -m sim.bench --scene all --mode both --frames 300    # the paper's Table 1 layout
 
-The first frame (numba compilation or cache load) is excluded from the statistics. With
+Numba compilation and cache loading are excluded from the statistics: before the timed run a
+small copy of the scene runs :data:`WARM_UP_FRAMES` frames in each mode (long enough for the
+adaptivity's merges and splits to call their kernels once), and the first frame of the timed
+run is not counted either. With
 ``--mode both`` the fixed and adaptive runs of a scene alternate frame by frame in one process,
 so both see the same machine load.
 """
@@ -33,8 +36,13 @@ def _stats(samples: dict[str, list[float]], counts: list[int], hr: list[int]) ->
     }
 
 
+#: Frames and particle-count scale of the warm-up run before the timed one (see the module docstring).
+WARM_UP_FRAMES = 120
+WARM_UP_SCALE = 0.05
+
+
 def run(scene: str, frames: int, *, scale: float = 1.0, seed: int = 0, modes=("fixed",), **overrides) -> dict:
-    """Build ``scene`` once per mode and time ``frames`` frames after one warm-up frame.
+    """Build ``scene`` once per mode and time ``frames`` frames after a warm-up (see the module docstring).
 
     The modes' frames alternate (fixed frame, adaptive frame, ...) so they share machine load.
 
@@ -44,6 +52,9 @@ def run(scene: str, frames: int, *, scale: float = 1.0, seed: int = 0, modes=("f
         and ``heightmap_ms``: the median of 20 ``Simulator.heightmap`` calls of
         ``HEIGHTMAP_SHAPE`` cells over the container floor at the end of the run.
     """
+    for m in modes:  # compile or load every kernel the run will call, adaptivity's included
+        small = scenes.build(scene, seed=seed, scale=WARM_UP_SCALE, adaptive=(m == "adaptive"), **overrides)
+        small.step(WARM_UP_FRAMES)
     sims = {m: scenes.build(scene, seed=seed, scale=scale, adaptive=(m == "adaptive"), **overrides) for m in modes}
     for sim in sims.values():
         sim.step(1)
