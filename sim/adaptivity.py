@@ -25,6 +25,7 @@ from sim.kernels.adaptivity import (
     flag_near,
     hold_pushed,
     merge_pairs,
+    note_frame,
     pair_for_merge,
     seed_cells,
     split_particles,
@@ -92,22 +93,12 @@ class Adaptivity:
         st = s.state
         n = st.n
         g = self.grid
-        cooldown = st.cooldown[:n]
-        expired = np.any((cooldown > 0.0) & (cooldown <= p.frame_dt))
-        np.subtract(cooldown, p.frame_dt, out=cooldown)
-        calm = st.calm[:n]
-        slow = np.einsum("ij,ij->i", st.v[:n], st.v[:n]) < p.adaptive_merge_speed**2
-        calm_before = calm < p.adaptive_calm_time
-        calm[:] = np.where(slow, calm + p.frame_dt, 0.0)
-        expired |= np.any(calm_before & (calm >= p.adaptive_calm_time))
-        # where particles moved this frame (flags are cleared every frame, the seeds are not)
+        # cool-downs and calm times, and where particles moved this frame (flags are cleared
+        # every frame, the seeds are not)
         seed = (g.origin, g.inv_h, g.dims, self.seed)
-        moved = (st.flags[:n] & FLAG_MOVED) != 0
-        if np.any(moved):
-            seed_cells(st.x_frame, n, moved, *seed)
-            seed_cells(st.x, n, moved, *seed)
-            self._due = True
-        self._due |= bool(expired)
+        moved, expired = note_frame(st.x, st.x_frame, st.v, st.flags, FLAG_MOVED, st.cooldown, st.calm, n,
+                                    p.frame_dt, p.adaptive_merge_speed, p.adaptive_calm_time, *seed)  # fmt: skip
+        self._due |= moved or expired
         self.n_merges = self.n_splits = self.n_unheld = self.n_classified = 0
         if s.frame % p.adaptive_interval:
             return

@@ -97,6 +97,39 @@ def seed_cells(x, n, select, origin, inv_h, dims, seed):
             seed[(a * dims[1] + b) * dims[2] + c] = 1
 
 
+@njit()
+def note_frame(x, x_frame, v, flags, moved_bit, cooldown, calm, n, frame_dt, slow_speed, calm_time, origin, inv_h,
+               dims, seed):  # fmt: skip
+    """Per-frame bookkeeping between passes; returns (something moved, a cool-down or calm wait ended).
+
+    Counts every cool-down down and every calm time up (or back to 0 for a particle at least
+    ``slow_speed`` [m/s] fast) by ``frame_dt`` [s], and flags in ``seed`` the cells of the
+    frame-start and end positions of every row with ``moved_bit`` in ``flags``.
+    """
+    moved = False
+    expired = False
+    slow2 = slow_speed * slow_speed
+    for i in range(n):
+        c = cooldown[i]
+        if c > 0.0 and c <= frame_dt:
+            expired = True
+        cooldown[i] = c - frame_dt
+        if v[i, 0] ** 2 + v[i, 1] ** 2 + v[i, 2] ** 2 < slow2:
+            t = calm[i] + frame_dt
+            if calm[i] < calm_time and t >= calm_time:
+                expired = True
+            calm[i] = t
+        else:
+            calm[i] = 0.0
+        if flags[i] & moved_bit:
+            moved = True
+            a, b, k = cell_coords(x_frame[i, 0], x_frame[i, 1], x_frame[i, 2], origin, inv_h, dims)
+            seed[(a * dims[1] + b) * dims[2] + k] = 1
+            a, b, k = cell_coords(x[i, 0], x[i, 1], x[i, 2], origin, inv_h, dims)
+            seed[(a * dims[1] + b) * dims[2] + k] = 1
+    return moved, expired
+
+
 @pnjit()
 def flag_near(x, n, reach, origin, inv_h, dims, cells, flags, bit):
     """Set ``bit`` in ``flags`` for the rows ``i < n`` within about ``reach`` [m] of a flagged cell.
