@@ -51,7 +51,12 @@ class Adaptivity:
         cap = sim.state.capacity
         self.reach = 3.0  # classification neighbourhood, in each particle's radii
         self.grid = NeighborGrid(sim.domain_lo, sim.domain_hi, self.reach * p.radius, cap, 8)
-        self.search = 4.0 * sim.max_radius  # how far a changed particle's new overlaps may lie
+        # how far from a changed particle its new overlaps may lie in the grid sorted at the start
+        # of a pass: its radius plus the largest one, plus how far the other may have moved since
+        # (a merge or a split moves a centre by at most the largest radius; a collider push-out
+        # after the merges by up to one more)
+        self.search = 3.0 * sim.max_radius
+        self.search_pushed = 4.0 * sim.max_radius
         boxes = sim._bucket_boxes  # the bucket's reach from its origin: plate centre plus half diagonal [m]
         self.bucket_arm = float(np.max(np.linalg.norm(boxes[:, :3], axis=1) + np.linalg.norm(boxes[:, 3:], axis=1),
                                        initial=0.0))  # fmt: skip
@@ -190,7 +195,8 @@ class Adaptivity:
             # a pushed particle keeps its place: its holds follow the push and its new
             # overlaps are held too
             tighten_held(st.x, before, st.radius, n, pushed, *held, *walls)
-            self.n_unheld += hold_pushed(st.x, st.radius, n, pushed, *cells, self.dead, self.second_child, *held)
+            self.n_unheld += hold_pushed(st.x, st.radius, n, pushed, *cells[:-1], self.search_pushed, self.dead,
+                                         self.second_child, *held)  # fmt: skip
             # grains near new or moved particles must be updated (the frame-start balls cover the
             # places of the removed partners and split parents)
             changed = pushed | (st.cooldown[:n] == p.adaptive_cooldown)

@@ -472,18 +472,18 @@ def _hold_new_overlaps(c, x, radius, origin, inv_h, dims, start, order, search, 
                        held_row, held_dist):  # fmt: skip
     """Hold every overlap of the new particle ``c`` not held yet, found in the adaptivity grid.
 
-    The grid was sorted at the start of the pass; changed particles moved by at most one
-    largest radius since, so the cells within ``search`` [m] (four largest radii) of ``c`` hold
-    every particle that can overlap it. Children appended in this pass are reached through
-    ``second_child``. Returns the number of overlaps that found no free slot.
+    The grid was sorted at the start of the pass, so the cells within ``search`` [m] of ``c``
+    hold every particle that can overlap it when ``search`` is at least r_c plus the largest
+    radius plus the farthest any particle moved since the sort. Children appended in this pass
+    are reached through ``second_child``. Returns the number of overlaps that found no free slot.
     """
     lost = 0
-    ci, cj, ck = cell_coords(x[c, 0], x[c, 1], x[c, 2], origin, inv_h, dims)
-    span = int(math.ceil(search * inv_h))
-    for a in range(max(ci - span, 0), min(ci + span + 1, dims[0])):
-        for b in range(max(cj - span, 0), min(cj + span + 1, dims[1])):
+    a0, b0, c0 = cell_coords(x[c, 0] - search, x[c, 1] - search, x[c, 2] - search, origin, inv_h, dims)
+    a1, b1, c1 = cell_coords(x[c, 0] + search, x[c, 1] + search, x[c, 2] + search, origin, inv_h, dims)
+    for a in range(a0, a1 + 1):
+        for b in range(b0, b1 + 1):
             base = (a * dims[1] + b) * dims[2]
-            for slot in range(start[base + max(ck - span, 0)], start[base + min(ck + span + 1, dims[2])]):
+            for slot in range(start[base + c0], start[base + c1 + 1]):
                 q = order[slot]
                 for extra in range(2):
                     k = q if extra == 0 else second_child[q]
