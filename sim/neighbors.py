@@ -14,11 +14,10 @@ class NeighborGrid:
     Args:
         lo, hi: corners of the gridded box [m], (3,); points outside are clamped into the border
             cells, so they are still found (only less efficiently).
-        cell_size: cell edge [m]; ``reach`` cells must span the largest interaction distance.
+        cell_size: cell edge [m]; any size works (each point scans the cells its reach spans);
+            about half the reach of two base-size points keeps the scanned boxes tight.
         capacity: maximum number of points.
         max_neighbors: capacity K of each neighbour list.
-        reach: stencil half-width in cells (1: 27 cells; 2 with half-size cells: 125 smaller
-            cells, about 40 % fewer candidates).
 
     Attributes:
         cell: flat cell index per point, (capacity,) int64.
@@ -28,14 +27,13 @@ class NeighborGrid:
         count: neighbour count per point, (capacity,) int64.
     """
 
-    def __init__(self, lo, hi, cell_size: float, capacity: int, max_neighbors: int, reach: int = 1) -> None:
+    def __init__(self, lo, hi, cell_size: float, capacity: int, max_neighbors: int) -> None:
         lo = np.asarray(lo, dtype=np.float64)
         hi = np.asarray(hi, dtype=np.float64)
         if lo.shape != (3,) or hi.shape != (3,) or np.any(hi <= lo):
             raise ValueError(f"grid box needs lo < hi, both shape (3,); got {lo}, {hi}")
         if not cell_size > 0:
             raise ValueError(f"cell_size must be positive, got {cell_size!r}")
-        self.reach = int(reach)
         self.origin = lo.copy()
         self.cell_size = float(cell_size)
         self.inv_h = 1.0 / self.cell_size
@@ -85,8 +83,9 @@ class NeighborGrid:
             self.order[:n] = self._identity[:n]  # the points sit in cell order: the sort is the identity
         else:
             self.sort(x, n)
+        r_big = float(radius[:n].max()) if n else 0.0
         build_neighbor_lists(
-            x, radius, n, self.origin, self.inv_h, self.dims, self.start, self.order, sorted_, self.reach, margin,
+            x, radius, n, self.origin, self.inv_h, self.dims, self.start, self.order, sorted_, r_big, margin,
             self.nbr, self.count,
         )  # fmt: skip
         if n and int(self.count[:n].max()) > self.nbr.shape[1]:

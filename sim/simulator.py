@@ -90,10 +90,12 @@ class Simulator:
         if self.max_radius < params.radius:
             raise ValueError(f"max_radius {self.max_radius} is below params.radius {params.radius}")
         self.margin = params.neighbor_margin * params.radius
-        # half-size cells and a 5 x 5 x 5 stencil, fitted to the particles' bounding box at every build
+        # cells of half the reach of two base particles (each particle scans the cells within its
+        # own radius plus the largest one plus the margin), fitted to the particles' bounding box
+        # at every build
         reach = 2.0 * self.max_radius + self.margin
-        self.grid = NeighborGrid(self.domain_lo - reach, self.domain_hi + reach, reach / 2, capacity,
-                                 params.max_neighbors, reach=2)  # fmt: skip
+        self.grid = NeighborGrid(self.domain_lo - reach, self.domain_hi + reach, params.radius + self.margin / 2,
+                                 capacity, params.max_neighbors)  # fmt: skip
         width = params.max_neighbors + HELD_SLOTS  # the solver's contact lists (see attach_held)
         self._contact_row = np.zeros((capacity, width), dtype=np.int32)
         self._contact_count = np.zeros(capacity, dtype=np.int64)

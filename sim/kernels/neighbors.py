@@ -63,11 +63,13 @@ def counting_sort(cell, n, n_cells, start, order):
 
 
 @pnjit()
-def build_neighbor_lists(x, radius, n, origin, inv_h, dims, start, order, identity, reach, margin, nbr, count):
+def build_neighbor_lists(x, radius, n, origin, inv_h, dims, start, order, identity, r_big, margin, nbr, count):
     """List, for every point, the other points closer than the sum of radii plus ``margin``.
 
-    Gather form: each point writes only its own row. Rows list neighbours in ascending cell and
-    index order, so the result is deterministic.
+    Gather form: each point writes only its own row. Point ``p`` scans the cells within
+    r_p + ``r_big`` + ``margin`` of it (any cell size works), so a small particle among big ones
+    scans a smaller box than a big one. Rows list neighbours in ascending cell and index order,
+    so the result is deterministic.
 
     Args:
         x: positions [m], (>= n, 3).
@@ -76,7 +78,7 @@ def build_neighbor_lists(x, radius, n, origin, inv_h, dims, start, order, identi
         origin, inv_h, dims: the grid (see :func:`assign_cells`).
         start, order: output of :func:`counting_sort`.
         identity: the points are already in cell order (``order`` is the identity).
-        reach: stencil half-width in cells; ``reach`` cells must span 2 max(radius) + margin.
+        r_big: at least the largest radius of the first ``n`` points [m].
         margin: extra distance beyond contact [m].
         nbr: output neighbour indices, (>= n, K) int32; only the first ``min(count, K)`` are valid.
         count: output true neighbour count per point, (>= n,) int64 (may exceed K: overflow).
@@ -87,13 +89,15 @@ def build_neighbor_lists(x, radius, n, origin, inv_h, dims, start, order, identi
         py = x[p, 1]
         pz = x[p, 2]
         rp = radius[p]
-        ci, cj, ck = cell_coords(px, py, pz, origin, inv_h, dims)
+        w = rp + r_big + margin
+        a0, b0, c0 = cell_coords(px - w, py - w, pz - w, origin, inv_h, dims)
+        a1, b1, c1 = cell_coords(px + w, py + w, pz + w, origin, inv_h, dims)
         c = 0
-        for i in range(max(ci - reach, 0), min(ci + reach + 1, dims[0])):
-            for j in range(max(cj - reach, 0), min(cj + reach + 1, dims[1])):
+        for i in range(a0, a1 + 1):
+            for j in range(b0, b1 + 1):
                 # the cells along z are consecutive in the sorted order: one run
                 base = (i * dims[1] + j) * dims[2]
-                for s in range(start[base + max(ck - reach, 0)], start[base + min(ck + reach + 1, dims[2])]):
+                for s in range(start[base + c0], start[base + c1 + 1]):
                     q = s if identity else order[s]
                     if q == p:
                         continue

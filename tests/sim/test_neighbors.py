@@ -31,6 +31,24 @@ def test_lists_match_brute_force_with_unequal_radii(n, seed):
         assert len(got) == len(set(got.tolist()))
 
 
+@settings(max_examples=10, deadline=None)
+@given(st.integers(2, 300), st.integers(0, 2**31 - 1), st.floats(0.2, 1.0))
+def test_lists_match_brute_force_with_cells_smaller_than_the_reach(n, seed, cell_fraction):
+    """A few big points among small ones: each point scans the cells its own reach spans."""
+    rng = np.random.default_rng(seed)
+    lo, hi = np.zeros(3), np.array([0.6, 0.5, 0.4])
+    r = np.where(rng.uniform(size=n) < 0.1, 0.05, 0.02)
+    x = rng.uniform(lo - 0.05, hi + 0.05, (n, 3))
+    margin = 0.008
+    grid = NeighborGrid(lo, hi, cell_fraction * (2 * 0.02 + margin), n, 128)
+    grid.build(x, r, n, margin)
+    expected = _brute(x, r, margin)
+    for i in range(n):
+        got = grid.nbr[i, : grid.count[i]]
+        assert set(got.tolist()) == expected[i]
+        assert len(got) == len(set(got.tolist()))
+
+
 def test_counting_sort_groups_points_by_cell():
     rng = np.random.default_rng(1)
     n = 500
