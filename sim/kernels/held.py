@@ -97,10 +97,11 @@ def update_held(x, v, radius, n, count, row, dist, part_speed, release):
 
     An overlap (rest distance below r_i + r_j) takes max(rest, min(d, r_i + r_j)) and ends at
     r_i + r_j; a gap (rest distance above it) ends once d exceeds it by ``TOUCH_TOLERANCE``,
-    and while the two move relative to each other faster than ``part_speed`` [m/s] it shrinks
-    by ``release`` [m] and ends at r_i + r_j: a gap holds a packing at rest, in a flow it would
+    and while the two slide past or apart faster than ``part_speed`` [m/s] it shrinks by
+    ``release`` [m] and ends at r_i + r_j: a gap holds a packing at rest, in a flow it would
     make the merged particle act bigger than it is, and ending it at once would drop what it
-    carries.
+    carries. A pair closing in is loading its gap, not flowing: the gap keeps its distance
+    (shrinking it then would let the load fall on, with the energy of the drop).
     Both sides compute the same from the same positions, so the entries stay symmetric; each
     particle writes only its own entries (race-free).
     """
@@ -115,9 +116,13 @@ def update_held(x, v, radius, n, count, row, dist, part_speed, release):
                 rest = max(rest, min(d, natural))
                 keep = rest < natural
             else:
-                dv2 = (v[i, 0] - v[k, 0]) ** 2 + (v[i, 1] - v[k, 1]) ** 2 + (v[i, 2] - v[k, 2]) ** 2
+                dvx = v[i, 0] - v[k, 0]
+                dvy = v[i, 1] - v[k, 1]
+                dvz = v[i, 2] - v[k, 2]
+                # closing in (the gap is being loaded) is not a flow: it keeps its rest distance
+                closing = dvx * (x[i, 0] - x[k, 0]) + dvy * (x[i, 1] - x[k, 1]) + dvz * (x[i, 2] - x[k, 2]) < 0.0
                 keep = d <= rest * (1.0 + TOUCH_TOLERANCE)  # still in touch
-                if dv2 > part_speed * part_speed:
+                if dvx * dvx + dvy * dvy + dvz * dvz > part_speed * part_speed and not closing:
                     rest = max(rest - release, natural)
                     keep = keep and rest > natural
             if keep:

@@ -215,7 +215,8 @@ def test_classifying_only_where_something_moved_matches_a_full_classification(na
 
     runs = [build() for _ in range(2)]
     partial = 0
-    for _ in range(90):
+    # the bucket keeps most of the small bed moving for its first 1.3 s: run on past it
+    for _ in range(120 if name == "excavator" else 90):
         runs[1].adaptivity.seed[:] = 1  # every cell changed: classify everything
         before = runs[0].state.n  # the pass classifies the particles alive before it
         for s in runs:

@@ -92,3 +92,17 @@ def test_permute_held_keeps_every_pair_with_the_same_particles():
             a, b = ident[p], ident[q]
             after.add((min(a, b), max(a, b), dist[p, s]))
     assert after == before
+
+
+def test_a_gap_being_loaded_keeps_its_distance():
+    """A neighbour falling onto a held gap is not a flow: the gap does not shrink under it."""
+    x = np.array([[0.0, 0.0, 0.0], [0.0, 0.0, 0.03]])
+    radius = np.full(2, 0.01)
+    v = np.array([[0.0, 0.0, 0.0], [0.0, 0.0, -0.2]])  # closing in fast, from above
+    count, row, dist = _arrays(2)
+    assert hold(0, 1, 0.03, count, row, dist)
+    update_held(x, v, radius, 2, count, row, dist, 0.05, 0.004)
+    assert count.tolist() == [1, 1] and dist[0, 0] == dist[1, 0] == 0.03
+    v[1] = [0.2, 0.0, 0.0]  # sliding off sideways: now it is a flow
+    update_held(x, v, radius, 2, count, row, dist, 0.05, 0.004)
+    assert dist[0, 0] == dist[1, 0] == 0.026
