@@ -149,9 +149,38 @@ def _particle_correction(i, pos, ref, inv_mass, contact_row, contact_count, cont
 
 
 @njit(inline="always")
+def bucket_sphere(boxes, rot, trans):
+    """A ball (cx, cy, cz, radius) [m] in the world holding the box union ``boxes`` posed by ``rot``, ``trans``.
+
+    Centred on the middle of the union's body-frame bounding box; a point farther than r from
+    the ball cannot touch the union within r (the collision test's broad phase).
+    """
+    if boxes.shape[0] == 0:
+        return 0.0, 0.0, 0.0, 0.0
+    lo = [math.inf, math.inf, math.inf]
+    hi = [-math.inf, -math.inf, -math.inf]
+    for b in range(boxes.shape[0]):
+        for a in range(3):
+            lo[a] = min(lo[a], boxes[b, a] - boxes[b, 3 + a])
+            hi[a] = max(hi[a], boxes[b, a] + boxes[b, 3 + a])
+    c0 = 0.5 * (lo[0] + hi[0])
+    c1 = 0.5 * (lo[1] + hi[1])
+    c2 = 0.5 * (lo[2] + hi[2])
+    radius = 0.0
+    for b in range(boxes.shape[0]):
+        centre = math.sqrt((boxes[b, 0] - c0) ** 2 + (boxes[b, 1] - c1) ** 2 + (boxes[b, 2] - c2) ** 2)
+        half = math.sqrt(boxes[b, 3] ** 2 + boxes[b, 4] ** 2 + boxes[b, 5] ** 2)
+        radius = max(radius, centre + half)
+    wx = rot[0, 0] * c0 + rot[0, 1] * c1 + rot[0, 2] * c2 + trans[0]
+    wy = rot[1, 0] * c0 + rot[1, 1] * c1 + rot[1, 2] * c2 + trans[1]
+    wz = rot[2, 0] * c0 + rot[2, 1] * c1 + rot[2, 2] * c2 + trans[2]
+    return wx, wy, wz, radius
+
+
+@njit(inline="always")
 def _collide_point(i, px, py, pz, ri, ref, friction, first,
                    lo, hi, wall_mu_s, wall_mu_k, obstacles, held_wall,
-                   has_bucket, bucket_boxes, b_rot, b_trans, m_rot, m_trans, bucket_mu_s, bucket_mu_k,
+                   has_bucket, bucket_boxes, b_rot, b_trans, b_ball, m_rot, m_trans, bucket_mu_s, bucket_mu_k,
                    wall_n, wall_t):  # fmt: skip
     """Resolve particle ``i`` at (px, py, pz) against the bucket, the obstacles, floor and walls.
 
@@ -179,6 +208,11 @@ def _collide_point(i, px, py, pz, ri, ref, friction, first,
     for slot in range(6, -1, -1):
         if slot == 6:
             if not has_bucket:
+                continue
+            bx = px - b_ball[0]
+            by = py - b_ball[1]
+            bz = pz - b_ball[2]
+            if bx * bx + by * by + bz * bz >= (b_ball[3] + ri) ** 2:  # clear of the bucket's ball
                 continue
             phi, nx, ny, nz = rigid_sdf(px, py, pz, bucket_boxes, b_rot, b_trans)
             mu_s = bucket_mu_s
@@ -267,12 +301,13 @@ def jacobi_pass(src, ref, n, radius, inv_mass, contact_row, contact_count, conta
         shifted: see ``stabilize`` [m], (>= n, 3).
         dst: output positions [m], (>= n, 3); must not alias ``src``.
     """
+    ball = bucket_sphere(bucket_boxes, b_rot, b_trans)
     for i in prange(n):
         cx, cy, cz = _particle_correction(i, src, ref, inv_mass, contact_row, contact_count, contact_rest, friction,
                                           mu_s, mu_k, omega, first, pair_n, pair_t)  # fmt: skip
         px, py, pz = _collide_point(
             i, src[i, 0] + cx, src[i, 1] + cy, src[i, 2] + cz, radius[i], ref, friction, first,
-            lo, hi, wall_mu_s, wall_mu_k, obstacles, held_wall, has_bucket, bucket_boxes, b_rot, b_trans,
+            lo, hi, wall_mu_s, wall_mu_k, obstacles, held_wall, has_bucket, bucket_boxes, b_rot, b_trans, ball,
             m_rot, m_trans, bucket_mu_s, bucket_mu_k, wall_n, wall_t,
         )  # fmt: skip
         if stabilize:
@@ -285,13 +320,16 @@ def jacobi_pass(src, ref, n, radius, inv_mass, contact_row, contact_count, conta
 
 
 @njit(inline="always")
-def _project_point(i, px, py, pz, ri, lo, hi, obstacles, held_wall, has_bucket, bucket_boxes, b_rot, b_trans, wall_n,
-                   wall_t):  # fmt: skip
-    """Hard push-out (no friction) of one particle from the bucket, obstacles and container."""
+def _project_point(i, px, py, pz, ri, lo, hi, obstacles, held_wall, has_bucket, bucket_boxes, b_rot, b_trans, ball,
+                   wall_n, wall_t):  # fmt: skip
+    """Hard push-out (no friction) of one particle from the bucket, obstacles and container.
+
+    ``ball`` is :func:`bucket_sphere` of the bucket at this pose.
+    """
     for _ in range(3):  # repeated while it moves: a particle in a corner touches two colliders
         qx, qy, qz = _collide_point(
             i, px, py, pz, ri, wall_n, False, False, lo, hi, 0.0, 0.0, obstacles, held_wall,
-            has_bucket, bucket_boxes, b_rot, b_trans, b_rot, b_trans, 0.0, 0.0, wall_n, wall_t,
+            has_bucket, bucket_boxes, b_rot, b_trans, ball, b_rot, b_trans, 0.0, 0.0, wall_n, wall_t,
         )  # fmt: skip
         moved = qx != px or qy != py or qz != pz
         px, py, pz = qx, qy, qz
@@ -304,9 +342,10 @@ def _project_point(i, px, py, pz, ri, lo, hi, obstacles, held_wall, has_bucket, 
 def project_colliders(pos, n, radius, lo, hi, obstacles, held_wall, has_bucket, bucket_boxes, b_rot, b_trans,
                       wall_n, wall_t):  # fmt: skip
     """Hard push-out (no friction) of every particle from the bucket, obstacles and container."""
+    ball = bucket_sphere(bucket_boxes, b_rot, b_trans)
     for i in prange(n):
         px, py, pz = _project_point(i, pos[i, 0], pos[i, 1], pos[i, 2], radius[i], lo, hi, obstacles, held_wall,
-                                    has_bucket, bucket_boxes, b_rot, b_trans, wall_n, wall_t)  # fmt: skip
+                                    has_bucket, bucket_boxes, b_rot, b_trans, ball, wall_n, wall_t)  # fmt: skip
         pos[i, 0] = px
         pos[i, 1] = py
         pos[i, 2] = pz
@@ -343,9 +382,11 @@ def update_velocities(x_pred, x_prev, n, dt, max_speed, sleep_speed, bucket_cont
             colliders at the end of the substep (see :func:`project_colliders`).
     """
     inv_dt = 1.0 / dt
+    ball = bucket_sphere(bucket_boxes, b_rot, b_trans)
     for i in prange(n):
         px, py, pz = _project_point(i, x_pred[i, 0], x_pred[i, 1], x_pred[i, 2], radius[i], lo, hi, obstacles,
-                                    held_wall, has_bucket, bucket_boxes, b_rot, b_trans, wall_n, wall_t)  # fmt: skip
+                                    held_wall, has_bucket, bucket_boxes, b_rot, b_trans, ball, wall_n,
+                                    wall_t)  # fmt: skip
         x_pred[i, 0] = px
         x_pred[i, 1] = py
         x_pred[i, 2] = pz
@@ -365,7 +406,7 @@ def update_velocities(x_pred, x_prev, n, dt, max_speed, sleep_speed, bucket_cont
             v_held[i, 2] = vz
             # back to the start position, itself kept out of the colliders
             px, py, pz = _project_point(i, x_prev[i, 0], x_prev[i, 1], x_prev[i, 2], radius[i], lo, hi, obstacles,
-                                        held_wall, has_bucket, bucket_boxes, b_rot, b_trans, wall_n,
+                                        held_wall, has_bucket, bucket_boxes, b_rot, b_trans, ball, wall_n,
                                         wall_t)  # fmt: skip
             x_pred[i, 0] = px
             x_pred[i, 1] = py
