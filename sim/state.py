@@ -14,7 +14,8 @@ FLAG_SETTLE = np.int32(8)
 #: Support radius of an LR particle's velocity field for the HR grains, in its radii.
 FIELD_SUPPORT = 3.0
 
-#: Held contacts per particle (see ``sim.kernels.held``).
+#: Held contacts per particle (see ``sim.kernels.held``); at most 64 (``attach_held`` marks the
+#: listed ones in one 64-bit mask).
 HELD_SLOTS = 40
 
 
