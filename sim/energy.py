@@ -10,8 +10,11 @@ the substep runs without the pass, then the run continues with the pass applied.
 whose pass merged or split something this gives the kinetic energy before and after the pass,
 and after the next substep (and the next whole frame) with and without it; the issue's
 criterion compares the last two (gravity and contacts change the energy in a substep either
-way). The absolute floor per pass
-is the kinetic energy of one base particle at 1 cm/s per changed particle.
+way). A pass that changed something makes the next substep rebuild the neighbour lists (and
+re-sort the particles); the run without it rebuilds them too, so that the comparison sees the
+changes and not the rounding of another summation order (which can wake a particle resting
+at the sleep threshold anywhere in the scene). The absolute floor per pass is the kinetic
+energy of one base particle at 1 cm/s per changed particle.
 """
 
 from __future__ import annotations
@@ -54,12 +57,15 @@ def run(scene: str, frames: int, *, scale: float = 1.0, seed: int = 0) -> dict:
         adaptivity.apply()  # ... which runs here, by hand
         after = sim.kinetic_energy()
         changed = adaptivity.n_merges + adaptivity.n_splits
+        rebuild = sim._grid_dirty  # the pass made the next substep rebuild the neighbour lists
         sim._substep(dt)
         with_pass = sim.kinetic_energy()
         for _ in range(sim.params.substeps - 1):
             sim._substep(dt)
         with_frame = sim.kinetic_energy()
         sim.restore(snap)
+        if rebuild:  # so does the run without it: the comparison measures the changes, not the rebuild
+            sim.invalidate_neighbors()
         sim._substep(dt)
         without = sim.kinetic_energy()
         for _ in range(sim.params.substeps - 1):

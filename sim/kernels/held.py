@@ -51,6 +51,12 @@ def rest_distance(i, j, radius, count, row, dist):
     return dist[i, s] if s >= 0 else radius[i] + radius[j]
 
 
+@njit(inline="always")
+def awake(v, i):
+    """True unless particle ``i`` sleeps (``v`` is exactly 0, see ``sim.kernels.pbd.update_velocities``)."""
+    return v[i, 0] != 0.0 or v[i, 1] != 0.0 or v[i, 2] != 0.0
+
+
 @njit()
 def _drop(i, s, count, row, dist):
     for t in range(s, count[i] - 1):
@@ -96,7 +102,9 @@ def update_held(x, v, radius, n, count, row, dist, part_speed, release):
     """Once per pass: held overlaps follow their centres apart, finished holds end.
 
     An overlap (rest distance below r_i + r_j) takes max(rest, min(d, r_i + r_j)) and ends at
-    r_i + r_j; a gap (rest distance above it) ends once d exceeds it by ``TOUCH_TOLERANCE``,
+    r_i + r_j, unless both particles sleep: a resting pair keeps the slack it crept into
+    (tightening it would push a sleeping particle awake, with the energy of that push, where
+    without the pass it sleeps on); a gap (rest distance above it) ends once d exceeds it by ``TOUCH_TOLERANCE``,
     and while the two slide past or apart faster than ``part_speed`` [m/s] it shrinks by
     ``release`` [m] and ends at r_i + r_j: a gap holds a packing at rest, in a flow it would
     make the merged particle act bigger than it is, and ending it at once would drop what it
@@ -113,7 +121,8 @@ def update_held(x, v, radius, n, count, row, dist, part_speed, release):
             natural = radius[i] + radius[k]
             rest = dist[i, s]
             if rest < natural:
-                rest = max(rest, min(d, natural))
+                if awake(v, i) or awake(v, k):  # a sleeping pair keeps its slack
+                    rest = max(rest, min(d, natural))
                 keep = rest < natural
             else:
                 dvx = v[i, 0] - v[k, 0]

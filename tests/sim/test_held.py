@@ -17,7 +17,10 @@ def test_held_overlap_only_opens_and_a_gap_ends_when_the_pair_parts():
     count, row, dist = _arrays(3)
     assert hold(0, 1, 0.015, count, row, dist)  # overlap: natural distance 0.02
     assert hold(0, 2, 0.06, count, row, dist)  # gap: a neighbour that leaned on a bigger particle
-    x[1, 0] = 0.017  # the overlap opens a little: the rest distance follows
+    x[1, 0] = 0.017  # the overlap opens a little
+    update_held(x, v, radius, 3, count, row, dist, 0.05, 1.0)
+    assert count[0] == 2 and dist[0, 0] == dist[1, 0] == 0.015  # both asleep (v = 0): the slack stays
+    v[1, 0] = 0.001  # one of them moves: the rest distance follows
     update_held(x, v, radius, 3, count, row, dist, 0.05, 1.0)
     assert count[0] == 2 and dist[0, 0] == dist[1, 0] == 0.017
     x[1, 0] = 0.016  # and does not come back
