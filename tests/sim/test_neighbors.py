@@ -14,6 +14,16 @@ def _brute(x, r, margin):
     return [set(np.nonzero(row)[0]) for row in close]
 
 
+def _assert_lists_match_brute_force(grid, x, r, margin):
+    n = len(x)
+    grid.build(x, r, n, margin)
+    expected = _brute(x, r, margin)
+    for i in range(n):
+        got = grid.nbr[i, : grid.count[i]]
+        assert set(got.tolist()) == expected[i]
+        assert len(got) == len(set(got.tolist()))  # each neighbour once
+
+
 @settings(max_examples=15, deadline=None)
 @given(st.integers(2, 300), st.integers(0, 2**31 - 1))
 def test_lists_match_brute_force_with_unequal_radii(n, seed):
@@ -22,13 +32,7 @@ def test_lists_match_brute_force_with_unequal_radii(n, seed):
     r = rng.uniform(0.01, 0.04, n)
     x = rng.uniform(lo - 0.1, hi + 0.1, (n, 3))  # some points outside the gridded box
     margin = 0.01
-    grid = NeighborGrid(lo, hi, 2 * r.max() + margin, n, 64)
-    grid.build(x, r, n, margin)
-    expected = _brute(x, r, margin)
-    for i in range(n):
-        got = grid.nbr[i, : grid.count[i]]
-        assert set(got.tolist()) == expected[i]
-        assert len(got) == len(set(got.tolist()))
+    _assert_lists_match_brute_force(NeighborGrid(lo, hi, 2 * r.max() + margin, n, 64), x, r, margin)
 
 
 @settings(max_examples=10, deadline=None)
@@ -40,13 +44,7 @@ def test_lists_match_brute_force_with_cells_smaller_than_the_reach(n, seed, cell
     r = np.where(rng.uniform(size=n) < 0.1, 0.05, 0.02)
     x = rng.uniform(lo - 0.05, hi + 0.05, (n, 3))
     margin = 0.008
-    grid = NeighborGrid(lo, hi, cell_fraction * (2 * 0.02 + margin), n, 128)
-    grid.build(x, r, n, margin)
-    expected = _brute(x, r, margin)
-    for i in range(n):
-        got = grid.nbr[i, : grid.count[i]]
-        assert set(got.tolist()) == expected[i]
-        assert len(got) == len(set(got.tolist()))
+    _assert_lists_match_brute_force(NeighborGrid(lo, hi, cell_fraction * (2 * 0.02 + margin), n, 128), x, r, margin)
 
 
 def test_counting_sort_groups_points_by_cell():
