@@ -104,12 +104,15 @@ def update_held(x, v, radius, n, count, row, dist, part_speed, release):
     An overlap (rest distance below r_i + r_j) takes max(rest, min(d, r_i + r_j)) and ends at
     r_i + r_j, unless both particles sleep: a resting pair keeps the slack it crept into
     (tightening it would push a sleeping particle awake, with the energy of that push, where
-    without the pass it sleeps on); a gap (rest distance above it) ends once d exceeds it by ``TOUCH_TOLERANCE``,
-    and while the two slide past or apart faster than ``part_speed`` [m/s] it shrinks by
+    without the pass it sleeps on).
+
+    A gap (rest distance above r_i + r_j) ends once d exceeds it by ``TOUCH_TOLERANCE``, and
+    while the two slide past or apart faster than ``part_speed`` [m/s] it shrinks by
     ``release`` [m] and ends at r_i + r_j: a gap holds a packing at rest, in a flow it would
     make the merged particle act bigger than it is, and ending it at once would drop what it
     carries. A pair closing in is loading its gap, not flowing: the gap keeps its distance
     (shrinking it then would let the load fall on, with the energy of the drop).
+
     Both sides compute the same from the same positions, so the entries stay symmetric; each
     particle writes only its own entries (race-free).
     """
