@@ -182,6 +182,7 @@ class Adaptivity:
             seed_cells(st.x, n, self.partner[:n] >= 0, *seed)  # the pairs' places
             gap = np.linalg.norm(st.x_frame[first] - st.x_frame[second], axis=1)
             st.r_frame[first] = np.maximum(st.r_frame[first], st.r_frame[second] + gap / FIELD_SUPPORT)
+            old_balls = np.concatenate([np.column_stack([st.x[rows], st.radius[rows]]) for rows in (first, second)])
             k, lost = merge_pairs(st.x, st.v, st.v_held, st.mass, st.inv_mass, st.radius, st.level, st.cooldown, n,
                                   self.partner, p.base_mass, p.adaptive_cooldown, *nbr, *held, *walls, *cells,
                                   *scratch, *wall_scratch, self.removed)  # fmt: skip
@@ -195,6 +196,9 @@ class Adaptivity:
             # a pushed particle keeps its place: its holds follow the push and its new
             # overlaps are held too
             tighten_held(st.x, before, st.radius, n, pushed, *held, *walls)
+            if self.n_merges and s.hr is not None:  # the grains of each pair move into the merged sphere
+                merged = np.column_stack([st.x[first], st.radius[first]])
+                s.hr.place_in_merged(np.column_stack([old_balls, np.concatenate([merged, merged])]))
             self.n_unheld += hold_pushed(st.x, st.radius, n, pushed, *cells[:-1], self.search_pushed, self.dead,
                                          self.second_child, *held)  # fmt: skip
             # grains near new or moved particles must be updated (the frame-start balls cover the

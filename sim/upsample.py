@@ -17,6 +17,7 @@ from sim.kernels.upsample import (
     heightmap,
     mark_active_cells,
     permute_grains,
+    place_in_merged,
     reseed_lost,
     sample_in_spheres,
 )
@@ -114,6 +115,9 @@ class HRParticles:
         self._load_world = np.zeros((2, 3))
         self.updates = 0
         self._identity = np.arange(self.n, dtype=np.int64)
+        # the old spheres of a pass's merges, binned by centre (cells of the largest radius)
+        self._merge_grid = NeighborGrid(sim.domain_lo - sim.max_radius, sim.domain_hi + sim.max_radius,
+                                        sim.max_radius, sim.state.capacity, 1)  # fmt: skip
         self._maps: np.ndarray | None = None  # per-chunk heightmaps, allocated for the last shape
         self._map_scratch = np.empty((1, 1), dtype=np.float32)
         self.clip_to_colliders()
@@ -201,6 +205,22 @@ class HRParticles:
                s.obstacles, has_bucket, s._bucket_boxes, rot, trans, bvel, omega, self._active, self._near[0],
                self._near[1], self.alpha, still, self.REST_SPEED, order, numba.get_num_threads(), self._buf,
                self._buf_idx)  # fmt: skip
+
+    def place_in_merged(self, balls: np.ndarray) -> None:
+        """Carry the grains of merged LR particles into the merged spheres.
+
+        ``balls`` (2k, 8): per old sphere of k merges its centre and radius [m], then the merged
+        sphere's (see :func:`sim.kernels.upsample.place_in_merged`); called by the adaptivity
+        pass after it merged.
+        """
+        g = self._merge_grid
+        k = balls.shape[0]
+        if k == 0:
+            return
+        centres = np.ascontiguousarray(balls[:, :3])
+        g.refit(centres.min(axis=0) - g.cell_size, centres.max(axis=0) + g.cell_size)
+        g.sort(centres, k)
+        place_in_merged(self.x, self.n, self._still, balls, g.origin, g.inv_h, g.dims, g.start, g.order)
 
     def heightmap(self, bounds, shape) -> np.ndarray:
         """Surface heights [m] over ``bounds`` = (x_min, y_min, x_max, y_max), (nx, ny) float32.

@@ -644,3 +644,43 @@ def sphere_cap_heights(x, r, n, x0, y0, x1, y1, nx, ny, floor, out):
     hy = (y1 - y0) / ny
     for i in range(n):
         _splat_sphere(out, x[i, 0], x[i, 1], x[i, 2], r[i], x0, y0, hx, hy, nx, ny)
+
+
+@pnjit()
+def place_in_merged(xh, m, still, balls, origin, inv_h, dims, start, order):
+    """Carry the grains of merged pairs into the merged spheres, each old sphere by a similarity.
+
+    ``balls`` (2k, 8) lists, for each old sphere of a pass's k merges, its centre and radius
+    [m] (columns 0-3) and the merged sphere's (columns 4-7). A grain inside an old sphere
+    (the one it is deepest in, in units of the radius, if several) moves to
+    ``new_centre + (x - old_centre) * new_radius / old_radius``: the two old spheres' grains
+    fill the merged sphere at the density they had, where left in place a third of them would
+    lie outside it and sink onto the spheres below. Moved grains are marked not ``still``.
+
+    ``origin``, ``inv_h``, ``dims``, ``start``, ``order``: a grid sorted on the old centres, with
+    cells at least as large as the largest old radius. Each grain writes only its own row.
+    """
+    h = 1.0 / inv_h
+    for g in prange(m):
+        px = xh[g, 0]
+        py = xh[g, 1]
+        pz = xh[g, 2]
+        a0, b0, c0 = cell_coords(px - h, py - h, pz - h, origin, inv_h, dims)
+        a1, b1, c1 = cell_coords(px + h, py + h, pz + h, origin, inv_h, dims)
+        best = -1
+        best_u = 1.0  # squared distance in units of the radius: inside below 1
+        for a in range(a0, a1 + 1):
+            for b in range(b0, b1 + 1):
+                base = (a * dims[1] + b) * dims[2]
+                for s in range(start[base + c0], start[base + c1 + 1]):
+                    t = order[s]
+                    u = ((px - balls[t, 0]) ** 2 + (py - balls[t, 1]) ** 2 + (pz - balls[t, 2]) ** 2) / balls[t, 3] ** 2
+                    if u < best_u:
+                        best_u = u
+                        best = t
+        if best >= 0:
+            k = balls[best, 7] / balls[best, 3]
+            xh[g, 0] = balls[best, 4] + (px - balls[best, 0]) * k
+            xh[g, 1] = balls[best, 5] + (py - balls[best, 1]) * k
+            xh[g, 2] = balls[best, 6] + (pz - balls[best, 2]) * k
+            still[g] = False

@@ -207,3 +207,31 @@ def test_field_change_marking_covers_old_and_new_support_and_nothing_far():
         assert np.all(active[inside] == 1)
     far = np.linalg.norm(centres - x[0], axis=1) > support + 0.05 + np.sqrt(3) * h
     assert np.all(active[far] == 0)  # nothing far away, in particular not around the resting particle
+
+
+def test_grains_of_a_merged_pair_move_into_the_merged_sphere():
+    """A pass that merges carries each old sphere's grains into the merged one (a similarity)."""
+    s = sim.scenes.build("excavator", scale=0.1, adaptive=True, adaptive_calm_time=0.0)  # a bed at rest
+    s.step(1)
+    ad = s.adaptivity
+    calls = []
+    place = s.hr.place_in_merged
+
+    def record(balls):
+        before = s.hr.x.copy()
+        place(balls)
+        calls.append((balls.copy(), before, s.hr.x.copy()))
+
+    s.hr.place_in_merged = record
+    s.step(3)  # frame 4: a pass, and the resting bed merges
+    assert ad.n_merges > 0 and len(calls) == 1
+    balls, before, after = calls[0]
+    assert balls.shape == (2 * ad.n_merges, 8)
+    old = np.linalg.norm(before[:, None] - balls[None, :, :3], axis=-1) / balls[None, :, 3]
+    inside = old.min(axis=1) < 1.0
+    assert inside.sum() > 20 * ad.n_merges  # the pairs' grains (20 per base particle)
+    t = old.argmin(axis=1)[inside]
+    scale = (balls[t, 7] / balls[t, 3])[:, None]
+    np.testing.assert_allclose(after[inside], balls[t, 4:7] + (before[inside] - balls[t, :3]) * scale, atol=1e-12)
+    assert np.all(np.linalg.norm(after[inside] - balls[t, 4:7], axis=1) < balls[t, 7])  # inside the merged one
+    np.testing.assert_array_equal(after[~inside], before[~inside])  # the others stay
