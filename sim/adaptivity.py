@@ -182,7 +182,8 @@ class Adaptivity:
             seed_cells(st.x, n, self.partner[:n] >= 0, *seed)  # the pairs' places
             gap = np.linalg.norm(st.x_frame[first] - st.x_frame[second], axis=1)
             st.r_frame[first] = np.maximum(st.r_frame[first], st.r_frame[second] + gap / FIELD_SUPPORT)
-            old_balls = np.concatenate([np.column_stack([st.x[rows], st.radius[rows]]) for rows in (first, second)])
+            if s.hr is not None:  # the pairs' spheres, whose grains go into the merged ones below
+                old_balls = np.concatenate([np.column_stack([st.x[rows], st.radius[rows]]) for rows in (first, second)])
             k, lost = merge_pairs(st.x, st.v, st.v_held, st.mass, st.inv_mass, st.radius, st.level, st.cooldown, n,
                                   self.partner, p.base_mass, p.adaptive_cooldown, *nbr, *held, *walls, *cells,
                                   *scratch, *wall_scratch, self.removed)  # fmt: skip
