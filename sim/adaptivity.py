@@ -32,7 +32,7 @@ from sim.kernels.adaptivity import (
 )
 from sim.kernels.held import tighten_held, update_held, update_walls
 from sim.neighbors import NeighborGrid
-from sim.state import FIELD_SUPPORT, FLAG_MOVED, FLAG_SETTLE, HELD_SLOTS
+from sim.state import FIELD_SUPPORT, FLAG_MOVED, FLAG_SETTLE, FLAG_SPLIT, HELD_SLOTS
 
 
 class Adaptivity:
@@ -90,8 +90,9 @@ class Adaptivity:
         """Note what moved this frame; every ``SimParams.adaptive_interval`` frames, run a pass.
 
         Call between frames. A pass can change nothing when no particle moved since the last
-        one, the last pass changed nothing, no cool-down ran out and there is no bucket: then it
-        is skipped (counted in ``n_skipped``), which makes a settled scene cheap.
+        one, the last pass changed nothing, no cool-down ran out and there is no bucket, or when
+        no particle could split or merge and no contact is held: then it is skipped (counted in
+        ``n_skipped``), which makes a settled scene and the first frames of a moving one cheap.
         """
         s = self._sim
         p = s.params
@@ -101,13 +102,15 @@ class Adaptivity:
         # cool-downs and calm times, and where particles moved this frame (flags are cleared
         # every frame, the seeds are not)
         seed = (g.origin, g.inv_h, g.dims, self.seed)
-        moved, expired = note_frame(st.x, st.x_frame, st.v, st.flags, FLAG_MOVED, st.cooldown, st.calm, n,
-                                    p.frame_dt, p.adaptive_merge_speed, p.adaptive_calm_time, *seed)  # fmt: skip
+        moved, expired, eligible, holding = note_frame(
+            st.x, st.x_frame, st.v, st.flags, FLAG_MOVED, st.cooldown, st.calm, st.mass, st.radius, st.held_count,
+            st.held_wall, n, p.frame_dt, p.adaptive_merge_speed, p.adaptive_calm_time, p.base_mass * 1.0000001, *seed,
+        )  # fmt: skip
         self._due |= moved or expired
         self.n_merges = self.n_splits = self.n_unheld = self.n_classified = 0
         if s.frame % p.adaptive_interval:
             return
-        if not (self._changed or self._due or s.bucket is not None):
+        if not (eligible or holding) or not (self._changed or self._due or s.bucket is not None):
             self.n_skipped += 1
             return
         self._due = False
@@ -129,7 +132,7 @@ class Adaptivity:
             speed = float(np.linalg.norm(b.velocity)) + abs(b.pitch_rate) * self.bucket_arm
             bucket_reach += speed * p.adaptive_interval * p.frame_dt
         self.n_classified = classify(
-            st.x, st.v, st.radius, st.mass, st.cooldown, st.calm, n, g.origin, g.inv_h, g.dims, g.start, g.order,
+            st.x, st.v, st.radius, st.mass, st.cooldown, st.calm, st.flags, n, g.origin, g.inv_h, g.dims, g.start, g.order,
             self.seed, self.reach, 2.0 * p.radius, s.max_radius, s.domain_lo, s.domain_hi,
             p.base_mass * 1.0000001, p.adaptive_calm_time, self.tops, self.bottoms, self.column,
             p.adaptive_surface_depth * p.radius, p.adaptive_isolated,
@@ -145,7 +148,8 @@ class Adaptivity:
         self.second_child[:n] = -1
         self.n_unheld = 0
         # split first: children are appended, so the neighbour lists of the old rows stay valid
-        heavy = (self.status[:n] == BOUNDARY) & (st.mass[:n] > p.base_mass * 1.0000001) & (st.cooldown[:n] <= 0)
+        heavy = (self.status[:n] == BOUNDARY) & (st.mass[:n] > p.base_mass * 1.0000001)
+        heavy &= (st.cooldown[:n] <= 0) | ((st.flags[:n] & FLAG_SPLIT) != 0)  # as kernels.adaptivity.may_split
         k = int(heavy.sum())
         self.n_splits = 0
         if k:
@@ -184,8 +188,8 @@ class Adaptivity:
             st.r_frame[first] = np.maximum(st.r_frame[first], st.r_frame[second] + gap / FIELD_SUPPORT)
             if s.hr is not None:  # the pairs' spheres, whose grains go into the merged ones below
                 old_balls = np.concatenate([np.column_stack([st.x[rows], st.radius[rows]]) for rows in (first, second)])
-            k, lost = merge_pairs(st.x, st.v, st.v_held, st.mass, st.inv_mass, st.radius, st.level, st.cooldown, n,
-                                  self.partner, p.base_mass, p.adaptive_cooldown, *nbr, *held, *walls, *cells,
+            k, lost = merge_pairs(st.x, st.v, st.v_held, st.mass, st.inv_mass, st.radius, st.level, st.cooldown,
+                                  st.flags, n, self.partner, p.base_mass, p.adaptive_cooldown, *nbr, *held, *walls, *cells,
                                   *scratch, *wall_scratch, self.removed)  # fmt: skip
             self.n_merges = k
             self.n_unheld += lost

@@ -36,7 +36,8 @@ def run(scene: str, frames: int, *, scale: float = 1.0, seed: int = 0) -> dict:
     """Run ``scene`` adaptively for ``frames`` frames, checking every pass; returns the summary.
 
     Returns:
-        dict with ``passes`` (frames whose pass changed something), ``pass_ratio_max`` (largest
+        dict with ``n_lr_start`` (LR count at the start), ``passes`` (frames whose pass changed
+        something), ``changes`` (merges plus splits in them), ``pass_ratio_max`` (largest
         KE after / before a pass), ``substep_ratio_median`` and ``substep_ratio_max`` (KE after
         the next substep with / without the pass), ``over_tolerance`` (passes above 1 % plus the
         floor), the same after the rest of that frame (``frame_ratio_median``,
@@ -47,6 +48,7 @@ def run(scene: str, frames: int, *, scale: float = 1.0, seed: int = 0) -> dict:
     adaptivity = sim.adaptivity
     dt = sim.params.dt
     floor_per_particle = 0.5 * sim.params.base_mass * FLOOR_SPEED**2
+    n_start = sim.state.n
     rows = []
     for frame in range(frames):
         sim.adaptivity = None  # the frame without its pass ...
@@ -88,7 +90,8 @@ def run(scene: str, frames: int, *, scale: float = 1.0, seed: int = 0) -> dict:
     substep_excess = [excess(r, "after_substep") for r in rows]
     worst = rows[max(range(len(rows)), key=substep_excess.__getitem__)] if rows else None
     return {
-        "scene": scene, "frames": frames, "scale": scale, "passes": len(rows),
+        "scene": scene, "frames": frames, "scale": scale, "n_lr_start": n_start, "passes": len(rows),
+        "changes": sum(r["changed"] for r in rows),
         "pass_ratio_max": max(pass_ratios, default=1.0),
         "substep_ratio_median": statistics.median(sub_ratios) if sub_ratios else 1.0,
         "substep_ratio_max": max(sub_ratios, default=1.0),

@@ -133,7 +133,9 @@ class SimParams:
     """Only particles slower than ``adaptive_merge_speed`` for this long merge [s]: sand that has
     just stopped (a column about to collapse, a heap still settling) is left alone."""
     adaptive_cooldown: float = _f(0.3, 0.0, 100.0)
-    """Time a merged or split particle must wait before it changes again [s]."""
+    """Time a merged particle must wait before it can split, and a split child before it can
+    merge [s] (the change back; a merged particle can merge again at the next pass, so a resting
+    interior reaches the largest mass within a few passes)."""
     adaptive_settle_reach: float = _f(6.0, 0.0, 1e3)
     """During the frame after a pass, particles within about this many base radii of a changed
     particle gain no kinetic energy in a substep (they move, but keep the smaller of their old

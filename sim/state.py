@@ -10,6 +10,9 @@ FLAG_MOVED = np.int32(4)
 #: Flag bit: the next substep moves the particle without changing its velocity (set by an
 #: adaptivity pass around the particles it changed; see ``sim.kernels.pbd.update_velocities``).
 FLAG_SETTLE = np.int32(8)
+#: Flag bit: the particle is a child of a split (cleared when it merges). A cool-down blocks only
+#: the change back: a split child cannot merge, a merged particle cannot split until it ends.
+FLAG_SPLIT = np.int32(16)
 
 #: Support radius of an LR particle's velocity field for the HR grains, in its radii.
 FIELD_SUPPORT = 3.0

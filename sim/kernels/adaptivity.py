@@ -18,6 +18,7 @@ from sim.kernels.held import (
     wall_touch,
 )
 from sim.kernels.neighbors import cell_coords
+from sim.state import FLAG_SPLIT
 
 #: Classification results (:func:`classify`).
 BOUNDARY = 0
@@ -48,6 +49,25 @@ def _smallest_eigen_ratio(cxx, cyy, czz, cxy, cxz, cyz):
     if e1 <= 0.0:
         return 1.0
     return max(e3, 0.0) / e1
+
+
+@njit(inline="always")
+def may_split(i, mass, cooldown, flags, heavy_mass):
+    """Particle ``i`` is heavier than ``heavy_mass`` [kg] and no merge cool-down holds it back.
+
+    A cool-down (``cooldown[i] > 0``) blocks only the change back (``FLAG_SPLIT``): a merged
+    particle cannot split during it, a split child can split further.
+    """
+    return mass[i] > heavy_mass and (cooldown[i] <= 0.0 or (flags[i] & FLAG_SPLIT) != 0)
+
+
+@njit(inline="always")
+def may_merge(i, calm, cooldown, flags, calm_time):
+    """Particle ``i`` has been calm for ``calm_time`` [s] and no split cool-down holds it back.
+
+    A merged particle can merge again at once; a split child cannot merge during its cool-down.
+    """
+    return calm[i] >= calm_time and (cooldown[i] <= 0.0 or (flags[i] & FLAG_SPLIT) == 0)
 
 
 @njit()
@@ -98,16 +118,24 @@ def seed_cells(x, n, select, origin, inv_h, dims, seed):
 
 
 @njit()
-def note_frame(x, x_frame, v, flags, moved_bit, cooldown, calm, n, frame_dt, slow_speed, calm_time, origin, inv_h,
-               dims, seed):  # fmt: skip
-    """Per-frame bookkeeping between passes; returns (something moved, a cool-down or calm wait ended).
+def note_frame(x, x_frame, v, flags, moved_bit, cooldown, calm, mass, radius, held_count, held_wall, n, frame_dt,
+               slow_speed, calm_time, heavy_mass, origin, inv_h, dims, seed):  # fmt: skip
+    """Per-frame bookkeeping between passes.
 
     Counts every cool-down down and every calm time up (or back to 0 for a particle at least
     ``slow_speed`` [m/s] fast) by ``frame_dt`` [s], and flags in ``seed`` the cells of the
     frame-start and end positions of every row with ``moved_bit`` in ``flags``.
+
+    Returns:
+        (moved, expired, eligible, holding): something moved; a cool-down or calm wait ended;
+        some particle could change in a pass (:func:`may_split` with ``heavy_mass`` [kg] or
+        :func:`may_merge` with ``calm_time`` [s]); some contact or collider
+        distance is held (``sim.kernels.held``).
     """
     moved = False
     expired = False
+    eligible = False
+    holding = False
     slow2 = slow_speed * slow_speed
     for i in range(n):
         c = cooldown[i]
@@ -121,13 +149,19 @@ def note_frame(x, x_frame, v, flags, moved_bit, cooldown, calm, n, frame_dt, slo
             calm[i] = t
         else:
             calm[i] = 0.0
+        if may_split(i, mass, cooldown, flags, heavy_mass) or may_merge(i, calm, cooldown, flags, calm_time):
+            eligible = True
+        if not holding:
+            holding = held_count[i] > 0
+            for slot in range(held_wall.shape[1]):
+                holding |= held_wall[i, slot] > radius[i]
         if flags[i] & moved_bit:
             moved = True
             a, b, k = cell_coords(x_frame[i, 0], x_frame[i, 1], x_frame[i, 2], origin, inv_h, dims)
             seed[(a * dims[1] + b) * dims[2] + k] = 1
             a, b, k = cell_coords(x[i, 0], x[i, 1], x[i, 2], origin, inv_h, dims)
             seed[(a * dims[1] + b) * dims[2] + k] = 1
-    return moved, expired
+    return moved, expired, eligible, holding
 
 
 @pnjit()
@@ -156,7 +190,7 @@ def _any_seed(seed, a0, a1, b0, b1, c0, c1, dims):
 
 
 @pnjit()
-def classify(x, v, radius, mass, cooldown, calm, n, origin, inv_h, dims, start, order, seed, reach, shell, r_max,
+def classify(x, v, radius, mass, cooldown, calm, flags, n, origin, inv_h, dims, start, order, seed, reach, shell, r_max,
              lo, hi, heavy_mass, calm_time,
              tops, bottoms, column, surface_depth, n_isolated, split_offset, merge_offset, planar_ratio, merge_speed,
              has_bucket, bucket_boxes, b_rot, b_trans, bucket_reach, surface, status):  # fmt: skip
@@ -176,10 +210,10 @@ def classify(x, v, radius, mass, cooldown, calm, n, origin, inv_h, dims, start, 
     within ``bucket_reach`` of the bucket. The floor and the container walls continue the
     material: neighbours are mirrored across a wall, so a particle resting on them is not a
     surface particle. A non-boundary particle is *mergeable* if that length is below
-    ``merge_offset`` (hysteresis), it is slower than ``merge_speed`` and has been slow for
-    ``calm_time`` [s] (``calm``); otherwise it is *neutral*. A particle in its cool-down, or one
-    neither heavier than ``heavy_mass`` [kg] (it could split) nor calm (it could merge), is
-    neutral without being examined.
+    ``merge_offset`` (hysteresis), it is slower than ``merge_speed`` and :func:`may_merge`
+    (calm for ``calm_time`` [s], no split cool-down); otherwise it is *neutral*. A particle that
+    neither :func:`may_split` (heavier than ``heavy_mass`` [kg], no merge cool-down) nor may
+    merge is neutral without being examined.
 
     Tests (a)-(c) depend only on the positions and radii around the particle, so they are
     recomputed only for particles whose neighbourhood holds a cell flagged in ``seed`` (a
@@ -188,7 +222,7 @@ def classify(x, v, radius, mass, cooldown, calm, n, origin, inv_h, dims, start, 
     same as a full classification.
 
     Args:
-        x, v, radius, mass, cooldown, calm: LR state (>= n rows).
+        x, v, radius, mass, cooldown, calm, flags: LR state (>= n rows).
         origin, inv_h, dims, start, order: an LR grid sorted on ``x`` (any cell size; each
             particle scans the cells its reach spans).
         seed: (n_cells,) uint8, the changed cells (all ones for a full classification).
@@ -209,7 +243,8 @@ def classify(x, v, radius, mass, cooldown, calm, n, origin, inv_h, dims, start, 
     """
     examined = 0
     for i in prange(n):
-        if cooldown[i] > 0.0 or not (mass[i] > heavy_mass or calm[i] >= calm_time):
+        mergeable = may_merge(i, calm, cooldown, flags, calm_time)
+        if not (mergeable or may_split(i, mass, cooldown, flags, heavy_mass)):
             # can neither split nor merge: not examined (its offset is recomputed when it can)
             surface[i] = math.nan
             status[i] = NEUTRAL
@@ -237,7 +272,7 @@ def classify(x, v, radius, mass, cooldown, calm, n, origin, inv_h, dims, start, 
             speed = math.sqrt(v[i, 0] ** 2 + v[i, 1] ** 2 + v[i, 2] ** 2)
             # hysteresis in depth as well: a merge raises the particle's top by up to a radius
             deep = inside > surface_depth + 2.0 * radius[i]
-            if (offset < merge_offset or deep) and speed < merge_speed and calm[i] >= calm_time:
+            if (offset < merge_offset or deep) and speed < merge_speed and mergeable:
                 st = MERGEABLE
         if st != BOUNDARY and has_bucket:
             phi, _, _, _ = rigid_sdf(px, py, pz, bucket_boxes, b_rot, b_trans)
@@ -512,7 +547,7 @@ def hold_pushed(x, radius, n, pushed, origin, inv_h, dims, start, order, search,
 
 
 @njit()
-def merge_pairs(x, v, v_held, mass, inv_mass, radius, level, cooldown, n, partner, base_mass, cooldown_time,
+def merge_pairs(x, v, v_held, mass, inv_mass, radius, level, cooldown, flags, n, partner, base_mass, cooldown_time,
                 nbr, nbr_count, held_count, held_row, held_dist, held_wall, lo, hi, obstacles, origin, inv_h, dims,
                 start, order, search, dead, second_child, cand, touched, load, wall_touched, wall_load,
                 removed):  # fmt: skip
@@ -554,6 +589,7 @@ def merge_pairs(x, v, v_held, mass, inv_mass, radius, level, cooldown, n, partne
         radius[i] = (radius[i] ** 3 + radius[j] ** 3) ** (1.0 / 3.0)
         level[i] = np.int8(round(math.log2(m / base_mass)))
         cooldown[i] = cooldown_time
+        flags[i] &= ~FLAG_SPLIT
         dead[j] = True
         lost += _hold_around(i, x, radius, m_near, cand, touched, load, held_count, held_row, held_dist)
         lost += _hold_new_overlaps(i, x, radius, origin, inv_h, dims, start, order, search, dead, second_child,
@@ -613,16 +649,17 @@ def split_particles(x, v, v_held, mass, inv_mass, radius, level, cooldown, flags
     Returns (new live count, unheld contacts), or (-1, 0) with nothing written if the children
     would not fit in ``capacity``.
     """
+    heavy = base_mass * 1.0000001
     need = 0
     for i in range(n):
-        if status[i] == BOUNDARY and mass[i] > base_mass * 1.0000001 and cooldown[i] <= 0.0 and not dead[i]:
+        if status[i] == BOUNDARY and may_split(i, mass, cooldown, flags, heavy) and not dead[i]:
             need += 1
     if n + need > capacity:
         return -1, 0
     m_new = n
     lost = 0
     for i in range(n):
-        if not (status[i] == BOUNDARY and mass[i] > base_mass * 1.0000001 and cooldown[i] <= 0.0 and not dead[i]):
+        if not (status[i] == BOUNDARY and may_split(i, mass, cooldown, flags, heavy) and not dead[i]):
             continue
         m_near = _gather_touching(i, -1, x, radius, nbr, nbr_count, held_count, held_row, held_dist, dead,
                                   second_child, cand, touched, load)  # fmt: skip
@@ -645,7 +682,7 @@ def split_particles(x, v, v_held, mass, inv_mass, radius, level, cooldown, flags
             radius[idx] = rc
             level[idx] = np.int8(max(round(math.log2(half / base_mass)), 0))
             cooldown[idx] = cooldown_time
-            flags[idx] = flags[i]
+            flags[idx] = flags[i] | FLAG_SPLIT
         held_count[c] = 0
         dead[c] = False
         second_child[c] = -1

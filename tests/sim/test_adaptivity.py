@@ -4,8 +4,17 @@ import numpy as np
 import pytest
 
 import sim
-from sim.kernels.adaptivity import BOUNDARY, MERGEABLE, column_extent, compact, merge_pairs, split_particles
-from sim.state import HELD_SLOTS, ParticleState
+from sim.kernels.adaptivity import (
+    BOUNDARY,
+    MERGEABLE,
+    column_extent,
+    compact,
+    may_merge,
+    may_split,
+    merge_pairs,
+    split_particles,
+)
+from sim.state import FLAG_SPLIT, HELD_SLOTS, ParticleState
 
 
 def _state(masses, velocities, radii):
@@ -41,11 +50,12 @@ def test_merge_conserves_mass_momentum_and_volume():
     vol0 = (s.radius[:2] ** 3).sum()
     partner = np.array([1, 0, -1, -1])
     removed = np.zeros(4, dtype=np.int64)
-    k, _ = merge_pairs(s.x, s.v, s.v_held, s.mass, s.inv_mass, s.radius, s.level, s.cooldown, 2, partner, 1.0, 0.3,
-                       *_lists_and_scratch(s), removed)  # fmt: skip
+    k, _ = merge_pairs(s.x, s.v, s.v_held, s.mass, s.inv_mass, s.radius, s.level, s.cooldown, s.flags, 2, partner, 1.0,
+                       0.3, *_lists_and_scratch(s), removed)  # fmt: skip
     n = compact((s.x, s.v, s.v_held), (s.mass, s.inv_mass, s.radius, s.cooldown), s.flags, s.level, s.held_count,
                 s.held_row, s.held_dist, s.held_wall, 2, removed, k)  # fmt: skip
     assert n == 1
+    assert s.cooldown[0] == 0.3 and not s.flags[0] & FLAG_SPLIT
     np.testing.assert_allclose(s.mass[0], mass0, rtol=1e-12)
     np.testing.assert_allclose(s.mass[0] * s.v[0], mom0, rtol=1e-12)
     np.testing.assert_allclose(s.x[0], com0, rtol=1e-12)
@@ -63,11 +73,25 @@ def test_split_conserves_mass_momentum_energy_and_appends_one_child():
     n, _ = split_particles(s.x, s.v, s.v_held, s.mass, s.inv_mass, s.radius, s.level, s.cooldown, s.flags, 2, status,
                            1.0, u, 0.3, s.capacity, *_lists_and_scratch(s))  # fmt: skip
     assert n == 3  # only the heavy particle splits
+    assert np.all(s.cooldown[[0, 2]] == 0.3) and np.all(s.flags[[0, 2]] & FLAG_SPLIT) and not s.flags[1] & FLAG_SPLIT
     np.testing.assert_allclose(s.mass[:3].sum(), mass0, rtol=1e-12)
     np.testing.assert_allclose(s.mass[:3] @ s.v[:3], mom0, rtol=1e-12)
     np.testing.assert_allclose(0.5 * s.mass[:3] @ (s.v[:3] ** 2).sum(1), ke0, rtol=1e-12)
     np.testing.assert_allclose(s.radius[0], 0.126 / 2 ** (1 / 3), rtol=1e-12)
     np.testing.assert_allclose(np.linalg.norm(s.x[0] - s.x[2]), 2 * s.radius[0], rtol=1e-12)
+
+
+def test_cool_down_blocks_only_the_change_back():
+    mass = np.array([4.0, 4.0, 4.0])
+    calm = np.full(3, 1.0)
+    cooldown = np.array([0.2, 0.2, -0.1])  # merged / split child, both cooling down; one long done
+    flags = np.array([0, FLAG_SPLIT, FLAG_SPLIT], dtype=np.int32)
+    # a merged particle may merge on at once but not split back; a split child the other way round
+    assert [may_merge(i, calm, cooldown, flags, 0.5) for i in range(3)] == [True, False, True]
+    assert [may_split(i, mass, cooldown, flags, 1.0) for i in range(3)] == [False, True, True]
+    # and neither without the calm time or the mass
+    assert not any(may_merge(i, calm, cooldown, flags, 1.5) for i in range(3))
+    assert not any(may_split(i, mass, cooldown, flags, 4.0) for i in range(3))
 
 
 def test_split_overflow_reports_without_writing():
