@@ -22,6 +22,7 @@ from sim.kernels.adaptivity import (
     classify,
     column_extent,
     compact,
+    could_change,
     flag_near,
     hold_pushed,
     merge_pairs,
@@ -66,6 +67,7 @@ class Adaptivity:
         self.bottoms = np.zeros_like(self.tops)
         self.seed = np.ones(self.grid.n_cells, dtype=np.uint8)  # cells changed since the last pass
         self.near = np.zeros(self.grid.n_cells, dtype=np.uint8)  # cells of this pass's changes
+        self._near_tmp = np.zeros_like(self.near)
         self.n_classified = 0
         self.status = np.zeros(cap, dtype=np.int8)
         self.partner = np.zeros(cap, dtype=np.int64)
@@ -102,24 +104,22 @@ class Adaptivity:
         # cool-downs and calm times, and where particles moved this frame (flags are cleared
         # every frame, the seeds are not)
         seed = (g.origin, g.inv_h, g.dims, self.seed)
-        moved, expired, eligible, holding = note_frame(
-            st.x, st.x_frame, st.v, st.flags, FLAG_MOVED, st.cooldown, st.calm, st.mass, st.radius, st.held_count,
-            st.held_wall, n, p.frame_dt, p.adaptive_merge_speed, p.adaptive_calm_time, p.base_mass * 1.0000001, *seed,
-        )  # fmt: skip
+        moved, expired = note_frame(st.x, st.x_frame, st.v, st.flags, FLAG_MOVED, st.cooldown, st.calm, n,
+                                    p.frame_dt, p.adaptive_merge_speed, p.adaptive_calm_time, *seed)  # fmt: skip
         self._due |= moved or expired
         self.n_merges = self.n_splits = self.n_unheld = self.n_classified = 0
         if s.frame % p.adaptive_interval:
             return
-        if not (eligible or holding) or not (self._changed or self._due or s.bucket is not None):
+        if not (self._changed or self._due or s.bucket is not None) or not could_change(
+            st.mass, st.cooldown, st.calm, st.flags, st.radius, st.held_count, st.held_wall, n,
+            p.base_mass * 1.0000001, p.adaptive_calm_time,
+        ):  # fmt: skip
             self.n_skipped += 1
             return
         self._due = False
         held = (st.held_count, st.held_row, st.held_dist)
         walls = (st.held_wall, s.domain_lo, s.domain_hi, s.obstacles)
-        # a held gap in a flow shrinks by what the merge speed covers in one substep per pass:
-        # gently enough that what it carries does not drop (measured: a pass's worth, 3.3 mm,
-        # dropped loaded neighbours near the bucket with 0.4 J)
-        update_held(st.x, st.v, st.radius, n, *held, p.adaptive_merge_speed, p.adaptive_merge_speed * p.dt)
+        update_held(st.x, st.v, st.radius, n, *held)
         update_walls(st.x, st.radius, n, *walls)
         g.sort(st.x, n)
         cells = (g.origin, g.inv_h, g.dims, g.start, g.order, self.search)
@@ -215,8 +215,8 @@ class Adaptivity:
             # during the next frame (sim.kernels.pbd.update_velocities)
             self.near[:] = 0
             seed_cells(st.x, n, changed, g.origin, g.inv_h, g.dims, self.near)
-            flag_near(st.x, n, p.adaptive_settle_reach * p.radius, g.origin, g.inv_h, g.dims, self.near, st.flags,
-                      FLAG_SETTLE)  # fmt: skip
+            flag_near(st.x, n, p.adaptive_settle_reach * p.radius, g.origin, g.inv_h, g.dims, self.near,
+                      self._near_tmp, st.flags, FLAG_SETTLE)  # fmt: skip
             s.settle_pending = True
             seed_cells(before, n, pushed, *seed)
             seed_cells(st.x, n, changed, *seed)  # the next pass looks around them

@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 
-from sim.kernels.geometry import rigid_sdf_points
+from sim.kernels.geometry import rigid_sdf_points, substep_poses
 
 
 def pitch_rotation(pitch: float, out: np.ndarray | None = None) -> np.ndarray:
@@ -110,12 +110,8 @@ class Bucket:
     def begin_substep(self, dt: float) -> None:
         """Store the poses at the start and end of a substep of ``dt`` [s], and the motion between."""
         self._dt = dt
-        pitch_rotation(self.pitch, self.rot0)
-        self.trans0[:] = self.position
-        pitch_rotation(self.pitch + self.pitch_rate * dt, self.rot1)
-        np.add(self.position, dt * self.velocity, out=self.trans1)
-        np.matmul(self.rot1, self.rot0.T, out=self.motion_rot)
-        self.motion_trans[:] = self.trans1 - self.motion_rot @ self.trans0
+        substep_poses(self.pitch, self.pitch_rate, self.position, self.velocity, dt, self.rot0, self.trans0,
+                      self.rot1, self.trans1, self.motion_rot, self.motion_trans)  # fmt: skip
 
     def end_substep(self) -> None:
         """Advance the pose to the end of the substep prepared by :meth:`begin_substep`."""

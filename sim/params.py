@@ -105,9 +105,9 @@ class SimParams:
     # --- adaptivity ---------------------------------------------------------------------------
     adaptive: bool = field(default=False)
     """Merge interior LR particles and split boundary ones (fixed mode if False)."""
-    adaptive_max_mass: float = _f(8.0, 1.0, 64.0)
-    """Largest merged mass, in base masses (2: one merge level, as in the paper; the default 8
-    allows three, which more than halves the LR count of the paper's scenes once they rest)."""
+    adaptive_max_mass: float = _f(16.0, 1.0, 64.0)
+    """Largest merged mass, in base masses (2: one merge level, as in the paper; the default 16
+    allows four, which more than halves the LR count of the paper's scenes once they rest)."""
     adaptive_split_offset: float = _f(0.22, 0.0, 1.0)
     """A particle whose neighbours' solid-angle-weighted mean direction is longer than this is
     boundary (split): 0 when material surrounds it, about 0.3 on a flat free surface (see
@@ -136,7 +136,7 @@ class SimParams:
     """Time a merged particle must wait before it can split, and a split child before it can
     merge [s] (the change back; a merged particle can merge again at the next pass, so a resting
     interior reaches the largest mass within a few passes)."""
-    adaptive_settle_reach: float = _f(6.0, 0.0, 1e3)
+    adaptive_settle_reach: float = _f(10.0, 0.0, 1e3)
     """During the frame after a pass, particles within about this many base radii of a changed
     particle gain no kinetic energy in a substep (they move, but keep the smaller of their old
     and new velocities): the packing settles into the change without velocity, the paper's

@@ -118,24 +118,16 @@ def seed_cells(x, n, select, origin, inv_h, dims, seed):
 
 
 @njit()
-def note_frame(x, x_frame, v, flags, moved_bit, cooldown, calm, mass, radius, held_count, held_wall, n, frame_dt,
-               slow_speed, calm_time, heavy_mass, origin, inv_h, dims, seed):  # fmt: skip
-    """Per-frame bookkeeping between passes.
+def note_frame(x, x_frame, v, flags, moved_bit, cooldown, calm, n, frame_dt, slow_speed, calm_time, origin, inv_h,
+               dims, seed):  # fmt: skip
+    """Per-frame bookkeeping between passes; returns (something moved, a cool-down or calm wait ended).
 
     Counts every cool-down down and every calm time up (or back to 0 for a particle at least
     ``slow_speed`` [m/s] fast) by ``frame_dt`` [s], and flags in ``seed`` the cells of the
     frame-start and end positions of every row with ``moved_bit`` in ``flags``.
-
-    Returns:
-        (moved, expired, eligible, holding): something moved; a cool-down or calm wait ended;
-        some particle could change in a pass (:func:`may_split` with ``heavy_mass`` [kg] or
-        :func:`may_merge` with ``calm_time`` [s]); some contact or collider
-        distance is held (``sim.kernels.held``).
     """
     moved = False
     expired = False
-    eligible = False
-    holding = False
     slow2 = slow_speed * slow_speed
     for i in range(n):
         c = cooldown[i]
@@ -149,32 +141,70 @@ def note_frame(x, x_frame, v, flags, moved_bit, cooldown, calm, mass, radius, he
             calm[i] = t
         else:
             calm[i] = 0.0
-        if may_split(i, mass, cooldown, flags, heavy_mass) or may_merge(i, calm, cooldown, flags, calm_time):
-            eligible = True
-        if not holding:
-            holding = held_count[i] > 0
-            for slot in range(held_wall.shape[1]):
-                holding |= held_wall[i, slot] > radius[i]
         if flags[i] & moved_bit:
             moved = True
             a, b, k = cell_coords(x_frame[i, 0], x_frame[i, 1], x_frame[i, 2], origin, inv_h, dims)
             seed[(a * dims[1] + b) * dims[2] + k] = 1
             a, b, k = cell_coords(x[i, 0], x[i, 1], x[i, 2], origin, inv_h, dims)
             seed[(a * dims[1] + b) * dims[2] + k] = 1
-    return moved, expired, eligible, holding
+    return moved, expired
 
 
-@pnjit()
-def flag_near(x, n, reach, origin, inv_h, dims, cells, flags, bit):
+@njit()
+def could_change(mass, cooldown, calm, flags, radius, held_count, held_wall, n, heavy_mass, calm_time):
+    """A pass could change something: some particle :func:`may_split` (heavier than ``heavy_mass``
+    [kg]) or :func:`may_merge` (calm for ``calm_time`` [s]), or some contact or collider distance
+    is held (``sim.kernels.held``), which a pass updates."""
+    for i in range(n):
+        if held_count[i] > 0 or may_split(i, mass, cooldown, flags, heavy_mass) or may_merge(i, calm, cooldown, flags,
+                                                                                              calm_time):
+            return True
+        for slot in range(held_wall.shape[1]):
+            if held_wall[i, slot] > radius[i]:
+                return True
+    return False
+
+
+@njit()
+def _dilate_axis(src, dst, dims, axis, k):
+    """dst = src with every flagged cell widened by ``k`` cells both ways along ``axis``."""
+    na, nb, nc = dims[0], dims[1], dims[2]
+    size = dims[axis]
+    for a in range(na if axis != 0 else 1):
+        for b in range(nb if axis != 1 else 1):
+            for c in range(nc if axis != 2 else 1):
+                base = (a * nb + b) * nc + c
+                stride = nb * nc if axis == 0 else (nc if axis == 1 else 1)
+                last = -(1 << 30)  # index of the last flagged cell seen on this line
+                for t in range(size):
+                    if src[base + t * stride]:
+                        last = t
+                    dst[base + t * stride] = 1 if t - last <= k else 0
+                last = 1 << 30
+                for t in range(size - 1, -1, -1):
+                    if src[base + t * stride]:
+                        last = t
+                    if last - t <= k:
+                        dst[base + t * stride] = 1
+
+
+@njit()
+def flag_near(x, n, reach, origin, inv_h, dims, cells, tmp, flags, bit):
     """Set ``bit`` in ``flags`` for the rows ``i < n`` within about ``reach`` [m] of a flagged cell.
 
-    A row is flagged when the box of half-side ``reach`` around ``x[i]`` touches a cell flagged
-    in ``cells`` (one uint8 per cell of the grid ``origin``, ``inv_h``, ``dims``).
+    ``cells`` holds one uint8 per cell of the grid ``origin``, ``inv_h``, ``dims``; a row is
+    flagged when its cell lies within k = ceil(reach / h) cells of a flagged one along every
+    axis: every row within ``reach`` of a flagged cell, and some up to one cell farther. The
+    flagged cells are widened by k along each axis in turn, so the cost does not grow with the
+    reach; ``cells`` and ``tmp`` (scratch of the same size) are overwritten.
     """
-    for i in prange(n):
-        a0, b0, c0 = cell_coords(x[i, 0] - reach, x[i, 1] - reach, x[i, 2] - reach, origin, inv_h, dims)
-        a1, b1, c1 = cell_coords(x[i, 0] + reach, x[i, 1] + reach, x[i, 2] + reach, origin, inv_h, dims)
-        if _any_seed(cells, a0, a1, b0, b1, c0, c1, dims):
+    k = int(math.ceil(reach * inv_h))
+    _dilate_axis(cells, tmp, dims, 0, k)
+    _dilate_axis(tmp, cells, dims, 1, k)
+    _dilate_axis(cells, tmp, dims, 2, k)
+    for i in range(n):
+        a, b, c = cell_coords(x[i, 0], x[i, 1], x[i, 2], origin, inv_h, dims)
+        if tmp[(a * dims[1] + b) * dims[2] + c]:
             flags[i] |= bit
 
 
@@ -320,27 +350,40 @@ def _surface_offset(i, x, radius, px, py, pz, box, reach_r, a0, a1, b0, b1, c0, 
                 zj = x[j, 2]
                 rj = radius[j]
                 near = ri + rj + shell
+                near2 = near * near
                 # a neighbour bigger than i counts while its centre is within reach plus the
                 # difference of the radii (its near side is where a same-size one would be)
                 lim = reach_r + max(rj - ri, 0.0)
+                lim2 = lim * lim
                 for image in range(6):
-                    if not (images >> image) & 1 or (image == 0 and j == i):
+                    if image == 0:
+                        if j == i:
+                            continue
+                        dx = xj - px
+                        dy = yj - py
+                        dz = zj - pz
+                    elif images == 1:  # no wall within the box: no mirrors (the common case)
+                        break
+                    elif not (images >> image) & 1:
                         continue
-                    dx = xj - px
-                    dy = yj - py
-                    dz = zj - pz
-                    if image == 1:
-                        dx = 2.0 * lo[0] - xj - px
-                    elif image == 2:
-                        dx = 2.0 * hi[0] - xj - px
-                    elif image == 3:
-                        dy = 2.0 * lo[1] - yj - py
-                    elif image == 4:
-                        dy = 2.0 * hi[1] - yj - py
-                    elif image == 5:
-                        dz = 2.0 * lo[2] - zj - pz
+                    else:
+                        dx = xj - px
+                        dy = yj - py
+                        dz = zj - pz
+                        if image == 1:
+                            dx = 2.0 * lo[0] - xj - px
+                        elif image == 2:
+                            dx = 2.0 * hi[0] - xj - px
+                        elif image == 3:
+                            dy = 2.0 * lo[1] - yj - py
+                        elif image == 4:
+                            dy = 2.0 * hi[1] - yj - py
+                        else:
+                            dz = 2.0 * lo[2] - zj - pz
                     d2 = dx * dx + dy * dy + dz * dz
-                    if d2 < near * near and d2 > 0.0:
+                    if d2 >= near2 and d2 >= lim2:  # the usual case: too far for either test
+                        continue
+                    if d2 < near2 and d2 > 0.0:
                         d = math.sqrt(d2)
                         sin_t = min(rj / d, 1.0)
                         omega = 1.0 - math.sqrt(1.0 - sin_t * sin_t)  # solid angle / 2 pi
@@ -348,7 +391,7 @@ def _surface_offset(i, x, radius, px, py, pz, box, reach_r, a0, a1, b0, b1, c0, 
                         wy += omega * dy / d
                         wz += omega * dz / d
                         wsum += omega
-                    if d2 >= lim * lim:
+                    if d2 >= lim2:
                         continue
                     cnt += 1
                     mx += dx
@@ -394,6 +437,22 @@ def _merge_overlap(x, mass, radius, nbr, count, i, j):
     return worst
 
 
+@njit(inline="always")
+def _calm_around(i, x, v, n, nbr, count, rel_speed):
+    """No listed neighbour of ``i`` comes closer to it faster than ``rel_speed`` [m/s]."""
+    for a in range(min(count[i], nbr.shape[1])):
+        k = nbr[i, a]
+        if k >= n:
+            continue
+        dx = x[i, 0] - x[k, 0]
+        dy = x[i, 1] - x[k, 1]
+        dz = x[i, 2] - x[k, 2]
+        closing = (v[k, 0] - v[i, 0]) * dx + (v[k, 1] - v[i, 1]) * dy + (v[k, 2] - v[i, 2]) * dz
+        if closing > 0.0 and closing * closing >= rel_speed * rel_speed * (dx * dx + dy * dy + dz * dz):
+            return False
+    return True
+
+
 @njit()
 def pair_for_merge(x, v, mass, radius, n, status, nbr, count, max_mass, rel_speed, room, partner):
     """Greedy, deterministic pairing of mergeable neighbours; returns the number of pairs.
@@ -402,7 +461,9 @@ def pair_for_merge(x, v, mass, radius, n, status, nbr, count, max_mass, rel_spee
     neighbour whose combined mass stays within ``max_mass``, whose velocity differs by less
     than ``rel_speed``, and for which the merged sphere (radius cbrt(r_i^3 + r_j^3) at the
     centre of mass) overlaps no other neighbour of the pair by more than ``room`` [m] (``inf``:
-    not checked).
+    not checked). Both must be calm around: a neighbour closing in on either faster than
+    ``rel_speed`` (a grain about to land) would meet the merged sphere elsewhere than the old
+    pair, and the merge would change that collision.
     ``partner`` (>= n,) int64 gets the partner index or -1; the lower index of a pair keeps
     the merged particle.
     """
@@ -411,7 +472,7 @@ def pair_for_merge(x, v, mass, radius, n, status, nbr, count, max_mass, rel_spee
     pairs = 0
     cap = nbr.shape[1]
     for i in range(n):
-        if status[i] != MERGEABLE or partner[i] != -1:
+        if status[i] != MERGEABLE or partner[i] != -1 or not _calm_around(i, x, v, n, nbr, count, rel_speed):
             continue
         best = -1
         best_d2 = 1e30
@@ -424,7 +485,8 @@ def pair_for_merge(x, v, mass, radius, n, status, nbr, count, max_mass, rel_spee
             dvx = v[i, 0] - v[j, 0]
             dvy = v[i, 1] - v[j, 1]
             dvz = v[i, 2] - v[j, 2]
-            if dvx * dvx + dvy * dvy + dvz * dvz >= rel_speed * rel_speed:
+            if dvx * dvx + dvy * dvy + dvz * dvz >= rel_speed * rel_speed or not _calm_around(j, x, v, n, nbr,
+                                                                                                count, rel_speed):
                 continue
             d2 = (x[i, 0] - x[j, 0]) ** 2 + (x[i, 1] - x[j, 1]) ** 2 + (x[i, 2] - x[j, 2]) ** 2
             if d2 < best_d2 and (room == math.inf or _merge_overlap(x, mass, radius, nbr, count, i, j) <= room):

@@ -86,3 +86,34 @@ def rigid_sdf_points(x, n, boxes, rot, trans, out):
     for i in prange(n):
         phi, _, _, _ = rigid_sdf(x[i, 0], x[i, 1], x[i, 2], boxes, rot, trans)
         out[i] = phi
+
+
+@njit()
+def _pitch_rotation(pitch, out):
+    c = math.cos(pitch)
+    s = math.sin(pitch)
+    out[0, 0], out[0, 1], out[0, 2] = c, 0.0, -s
+    out[1, 0], out[1, 1], out[1, 2] = 0.0, 1.0, 0.0
+    out[2, 0], out[2, 1], out[2, 2] = s, 0.0, c
+
+
+@njit()
+def substep_poses(pitch, pitch_rate, position, velocity, dt, rot0, trans0, rot1, trans1, motion_rot, motion_trans):
+    """Poses of a pitched rigid body at the start and end of a substep, and the motion between.
+
+    The body frame maps to the world by the pitch rotation (body x to (cos p, 0, sin p)) and the
+    translation ``position`` [m]; over ``dt`` [s] the pitch grows by ``pitch_rate`` [rad/s] and
+    the position by ``velocity`` [m/s] times dt. Fills rot0, trans0 (start), rot1, trans1 (end)
+    and the rigid motion y -> motion_rot y + motion_trans taking start to end.
+    """
+    _pitch_rotation(pitch, rot0)
+    _pitch_rotation(pitch + pitch_rate * dt, rot1)
+    for a in range(3):
+        trans0[a] = position[a]
+        trans1[a] = position[a] + dt * velocity[a]
+    for a in range(3):
+        for b in range(3):
+            motion_rot[a, b] = rot1[a, 0] * rot0[b, 0] + rot1[a, 1] * rot0[b, 1] + rot1[a, 2] * rot0[b, 2]
+    for a in range(3):
+        motion_trans[a] = trans1[a] - (motion_rot[a, 0] * trans0[0] + motion_rot[a, 1] * trans0[1]
+                                       + motion_rot[a, 2] * trans0[2])  # fmt: skip

@@ -98,7 +98,7 @@ def distance(x, i, k):
 
 
 @pnjit()
-def update_held(x, v, radius, n, count, row, dist, part_speed, release):
+def update_held(x, v, radius, n, count, row, dist):
     """Once per pass: held overlaps follow their centres apart, finished holds end.
 
     An overlap (rest distance below r_i + r_j) takes max(rest, min(d, r_i + r_j)) and ends at
@@ -106,12 +106,12 @@ def update_held(x, v, radius, n, count, row, dist, part_speed, release):
     (tightening it would push a sleeping particle awake, with the energy of that push, where
     without the pass it sleeps on).
 
-    A gap (rest distance above r_i + r_j) ends once d exceeds it by ``TOUCH_TOLERANCE``, and
-    while the two slide past or apart faster than ``part_speed`` [m/s] it shrinks by
-    ``release`` [m] and ends at r_i + r_j: a gap holds a packing at rest, in a flow it would
-    make the merged particle act bigger than it is, and ending it at once would drop what it
-    carries. A pair closing in is loading its gap, not flowing: the gap keeps its distance
-    (shrinking it then would let the load fall on, with the energy of the drop).
+    A gap (rest distance above r_i + r_j) ends once d exceeds it by ``TOUCH_TOLERANCE``: the
+    two have parted. While they stay in touch it keeps its distance, also when they slide along
+    each other: shrinking it would let what it carries drop by the shrink within one substep
+    (measured: 0.2 mm per pass gave a sliding grain 0.1 m/s, 25 radii from any change), so the
+    merged particle keeps the shape of the pair it replaced for each neighbour that still
+    leans on it.
 
     Both sides compute the same from the same positions, so the entries stay symmetric; each
     particle writes only its own entries (race-free).
@@ -128,15 +128,7 @@ def update_held(x, v, radius, n, count, row, dist, part_speed, release):
                     rest = max(rest, min(d, natural))
                 keep = rest < natural
             else:
-                dvx = v[i, 0] - v[k, 0]
-                dvy = v[i, 1] - v[k, 1]
-                dvz = v[i, 2] - v[k, 2]
-                # closing in (the gap is being loaded) is not a flow: it keeps its rest distance
-                closing = dvx * (x[i, 0] - x[k, 0]) + dvy * (x[i, 1] - x[k, 1]) + dvz * (x[i, 2] - x[k, 2]) < 0.0
                 keep = d <= rest * (1.0 + TOUCH_TOLERANCE)  # still in touch
-                if dvx * dvx + dvy * dvy + dvz * dvz > part_speed * part_speed and not closing:
-                    rest = max(rest - release, natural)
-                    keep = keep and rest > natural
             if keep:
                 dist[i, s] = rest
                 s += 1

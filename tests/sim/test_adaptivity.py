@@ -9,6 +9,7 @@ from sim.kernels.adaptivity import (
     MERGEABLE,
     column_extent,
     compact,
+    flag_near,
     may_merge,
     may_split,
     merge_pairs,
@@ -92,6 +93,22 @@ def test_cool_down_blocks_only_the_change_back():
     # and neither without the calm time or the mass
     assert not any(may_merge(i, calm, cooldown, flags, 1.5) for i in range(3))
     assert not any(may_split(i, mass, cooldown, flags, 4.0) for i in range(3))
+
+
+def test_flag_near_flags_the_rows_within_the_reach_in_cells_of_a_flagged_cell():
+    rng = np.random.default_rng(5)
+    dims = np.array([7, 5, 6])
+    origin, inv_h = np.zeros(3), 10.0  # cells of 0.1 m
+    x = rng.random((300, 3)) * dims / inv_h
+    cells = (rng.random(dims.prod()) < 0.02).astype(np.uint8)
+    flagged_cells = np.argwhere(cells.reshape(dims))
+    for reach in (0.0, 0.05, 0.1, 0.25):
+        flags = np.zeros(300, dtype=np.int32)
+        flag_near(x, 300, reach, origin, inv_h, dims, cells.copy(), np.zeros_like(cells), flags, np.int32(8))
+        k = int(np.ceil(reach * inv_h))
+        own = np.floor(x * inv_h).astype(int)
+        expected = (np.abs(own[:, None, :] - flagged_cells[None]).max(axis=2) <= k).any(axis=1)
+        np.testing.assert_array_equal(flags == 8, expected)
 
 
 def test_split_overflow_reports_without_writing():
@@ -239,8 +256,8 @@ def test_classifying_only_where_something_moved_matches_a_full_classification(na
 
     runs = [build() for _ in range(2)]
     partial = 0
-    # the bucket keeps most of the small bed moving for its first 1.3 s: run on past it
-    for _ in range(120 if name == "excavator" else 90):
+    # the bucket keeps most of the small bed moving for its first 2.3 s: run on past it
+    for _ in range(160 if name == "excavator" else 100):
         runs[1].adaptivity.seed[:] = 1  # every cell changed: classify everything
         before = runs[0].state.n  # the pass classifies the particles alive before it
         for s in runs:

@@ -18,49 +18,38 @@ def test_held_overlap_only_opens_and_a_gap_ends_when_the_pair_parts():
     assert hold(0, 1, 0.015, count, row, dist)  # overlap: natural distance 0.02
     assert hold(0, 2, 0.06, count, row, dist)  # gap: a neighbour that leaned on a bigger particle
     x[1, 0] = 0.017  # the overlap opens a little
-    update_held(x, v, radius, 3, count, row, dist, 0.05, 1.0)
+    update_held(x, v, radius, 3, count, row, dist)
     assert count[0] == 2 and dist[0, 0] == dist[1, 0] == 0.015  # both asleep (v = 0): the slack stays
     v[1, 0] = 0.001  # one of them moves: the rest distance follows
-    update_held(x, v, radius, 3, count, row, dist, 0.05, 1.0)
+    update_held(x, v, radius, 3, count, row, dist)
     assert count[0] == 2 and dist[0, 0] == dist[1, 0] == 0.017
     x[1, 0] = 0.016  # and does not come back
-    update_held(x, v, radius, 3, count, row, dist, 0.05, 1.0)
+    update_held(x, v, radius, 3, count, row, dist)
     assert dist[0, 0] == 0.017
     x[1, 0] = 0.021  # opened past r_i + r_j: the hold ends on both sides
     x[2, 1] = 0.06005  # the gap neighbour stays in touch (within the tolerance)
-    update_held(x, v, radius, 3, count, row, dist, 0.05, 1.0)
+    update_held(x, v, radius, 3, count, row, dist)
     assert count[1] == 0 and count[0] == 1 and row[0, 0] == 2 and dist[2, 0] == 0.06
-    v[2, 0] = 0.06  # sliding away faster than the parting speed
-    update_held(x, v, radius, 3, count, row, dist, 0.05, 1.0)
-    assert count.sum() == 0
-    assert hold(0, 2, 0.06, count, row, dist)
-    v[2, 0] = 0.0
     x[2, 1] = 0.07  # parted
-    update_held(x, v, radius, 3, count, row, dist, 0.05, 1.0)
+    update_held(x, v, radius, 3, count, row, dist)
     assert count.sum() == 0
 
 
-def test_a_gap_in_a_flow_shrinks_by_the_release_per_pass():
-    x = np.array([[0.0, 0.0, 0.0], [0.0, 0.03, 0.0]])
+def test_a_gap_keeps_its_distance_while_the_pair_touches_sliding_or_loaded():
+    """Shrinking a loaded gap would drop what it carries within a substep: it only ends when the two part."""
+    x = np.array([[0.0, 0.0, 0.0], [0.0, 0.0, 0.03]])
     radius = np.full(2, 0.01)
-    v = np.array([[0.0, 0.0, 0.0], [0.06, 0.0, 0.0]])  # sliding past faster than the parting speed
     count, row, dist = _arrays(2)
     assert hold(0, 1, 0.03, count, row, dist)
-    update_held(x, v, radius, 2, count, row, dist, 0.05, 0.004)
-    assert count.tolist() == [1, 1] and dist[0, 0] == dist[1, 0] == 0.026  # it keeps carrying, less
-    x[1, 1] = 0.026  # the neighbour follows it down
-    v[1, 0] = 0.01  # slow again: the rest distance stays
-    update_held(x, v, radius, 2, count, row, dist, 0.05, 0.004)
-    assert dist[0, 0] == 0.026
-    v[1, 0] = 0.06
-    update_held(x, v, radius, 2, count, row, dist, 0.05, 0.004)
-    assert dist[0, 0] == dist[1, 0] == 0.022
-    x[1, 1] = 0.022
-    update_held(x, v, radius, 2, count, row, dist, 0.05, 0.004)
-    assert count.sum() == 0  # down to r_i + r_j: it ends
-    assert hold(0, 1, 0.03, count, row, dist)
-    x[1, 1] = 0.031  # a neighbour that does not follow has parted: the hold ends
-    update_held(x, v, radius, 2, count, row, dist, 0.05, 0.004)
+    for v1 in ([0.0, 0.0, -0.2], [0.2, 0.0, 0.0], [0.0, 0.0, 0.0]):  # falling onto it, sliding off, at rest
+        v = np.array([[0.0, 0.0, 0.0], v1])
+        update_held(x, v, radius, 2, count, row, dist)
+        assert count.tolist() == [1, 1] and dist[0, 0] == dist[1, 0] == 0.03
+    x[1] = [0.002, 0.0, 0.0299]  # slid a little along it, still in touch
+    update_held(x, v, radius, 2, count, row, dist)
+    assert dist[0, 0] == dist[1, 0] == 0.03
+    x[1] = [0.02, 0.0, 0.03]  # slid off: parted
+    update_held(x, v, radius, 2, count, row, dist)
     assert count.sum() == 0
 
 
@@ -95,17 +84,3 @@ def test_permute_held_keeps_every_pair_with_the_same_particles():
             a, b = ident[p], ident[q]
             after.add((min(a, b), max(a, b), dist[p, s]))
     assert after == before
-
-
-def test_a_gap_being_loaded_keeps_its_distance():
-    """A neighbour falling onto a held gap is not a flow: the gap does not shrink under it."""
-    x = np.array([[0.0, 0.0, 0.0], [0.0, 0.0, 0.03]])
-    radius = np.full(2, 0.01)
-    v = np.array([[0.0, 0.0, 0.0], [0.0, 0.0, -0.2]])  # closing in fast, from above
-    count, row, dist = _arrays(2)
-    assert hold(0, 1, 0.03, count, row, dist)
-    update_held(x, v, radius, 2, count, row, dist, 0.05, 0.004)
-    assert count.tolist() == [1, 1] and dist[0, 0] == dist[1, 0] == 0.03
-    v[1] = [0.2, 0.0, 0.0]  # sliding off sideways: now it is a flow
-    update_held(x, v, radius, 2, count, row, dist, 0.05, 0.004)
-    assert dist[0, 0] == dist[1, 0] == 0.026
