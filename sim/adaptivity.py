@@ -201,7 +201,7 @@ class Adaptivity:
             # a pushed particle keeps its place: its holds follow the push and its new
             # overlaps are held too
             tighten_held(st.x, before, st.radius, n, pushed, *held, *walls)
-            if self.n_merges and s.hr is not None:  # the grains of each pair move into the merged sphere
+            if self.n_merges and s.hr is not None:  # the grains of each pair go into the merged sphere
                 merged = np.column_stack([st.x[first], st.radius[first]])
                 s.hr.place_in_merged(np.column_stack([old_balls, np.concatenate([merged, merged])]))
             self.n_unheld += hold_pushed(st.x, st.radius, n, pushed, *cells[:-1], self.search_pushed, self.dead,

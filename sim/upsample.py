@@ -118,6 +118,7 @@ class HRParticles:
         # the old spheres of a pass's merges, binned by centre (cells of the largest radius)
         self._merge_grid = NeighborGrid(sim.domain_lo - sim.max_radius, sim.domain_hi + sim.max_radius,
                                         sim.max_radius, sim.state.capacity, 1)  # fmt: skip
+        self._pending_merges: list[np.ndarray] = []  # balls of the merges since the last update
         self._maps: np.ndarray | None = None  # per-chunk heightmaps, allocated for the last shape
         self._map_scratch = np.empty((1, 1), dtype=np.float32)
         self.clip_to_colliders()
@@ -127,15 +128,20 @@ class HRParticles:
         self._advect(0.0, project_only=True, force=True)
 
     def update(self, dt: float, force: bool = True) -> None:
-        """Re-seed grains lost for too long, then advect all grains for ``dt`` [s] by the LR field.
+        """Carry grains into merged spheres, re-seed grains lost for too long, then advect all
+        grains for ``dt`` [s] by the LR field.
 
-        Re-seeding comes first so that the advection's collider projection also covers the
+        The merges noted by :meth:`place_in_merged` since the last update come first; re-seeding
+        comes next so that the advection's collider projection also covers the
         re-seeded grains. Unless ``force``, a grain whose last update changed nothing is skipped
         while no LR particle whose field reaches it moved (its update would change nothing);
         merges and splits carry the replaced particles' places along (``ParticleState.x_frame``,
         ``r_frame``), and the simulator forces a full update after anything that changes the LR
         set outside a frame (adding particles, restore).
         """
+        for balls in self._pending_merges:
+            self._place_in_merged(balls)
+        self._pending_merges.clear()
         lost = self.lost > self.MAX_LOST
         self.n_reseeded = 0
         if lost.any():
@@ -207,16 +213,19 @@ class HRParticles:
                self._buf_idx)  # fmt: skip
 
     def place_in_merged(self, balls: np.ndarray) -> None:
-        """Carry the grains of merged LR particles into the merged spheres.
+        """Note merged LR particles: the next :meth:`update` carries their grains into the merged spheres.
 
         ``balls`` (2k, 8): per old sphere of k merges its centre and radius [m], then the merged
-        sphere's (see :func:`sim.kernels.upsample.place_in_merged`); called by the adaptivity
-        pass after it merged.
+        sphere's (see :func:`sim.kernels.upsample.place_in_merged`); noted by the adaptivity
+        pass after it merged. The work is grain work, so it runs in the grains' update (and is
+        timed there); a restore drops what is noted.
         """
+        if balls.shape[0]:
+            self._pending_merges.append(np.array(balls, dtype=np.float64))
+
+    def _place_in_merged(self, balls: np.ndarray) -> None:
         g = self._merge_grid
         k = balls.shape[0]
-        if k == 0:
-            return
         centres = np.ascontiguousarray(balls[:, :3])
         g.refit(centres.min(axis=0) - g.cell_size, centres.max(axis=0) + g.cell_size)
         g.sort(centres, k)
@@ -263,6 +272,7 @@ class HRParticles:
             arr = np.asarray(snap[key])
             if arr.shape != shape or not np.all(np.isfinite(arr)):
                 raise ValueError(f"restore(): {key!r} must be finite with shape {shape}, got {arr.shape}")
+        self._pending_merges.clear()
         self.x[:] = snap["hr_x"]
         self.v[:] = snap["hr_v"]
         self.lost[:] = snap["hr_lost"]

@@ -210,19 +210,19 @@ def test_field_change_marking_covers_old_and_new_support_and_nothing_far():
 
 
 def test_grains_of_a_merged_pair_move_into_the_merged_sphere():
-    """A pass that merges carries each old sphere's grains into the merged one (a similarity)."""
+    """A pass that merges has the grains' update carry each old sphere's grains into the merged one (a similarity)."""
     s = sim.scenes.build("excavator", scale=0.1, adaptive=True, adaptive_calm_time=0.0)  # a bed at rest
     s.step(1)
     ad = s.adaptivity
     calls = []
-    place = s.hr.place_in_merged
+    place = s.hr._place_in_merged  # run by the grains' update, before they advect
 
     def record(balls):
         before = s.hr.x.copy()
         place(balls)
         calls.append((balls.copy(), before, s.hr.x.copy()))
 
-    s.hr.place_in_merged = record
+    s.hr._place_in_merged = record
     s.step(3)  # frame 4: a pass, and the resting bed merges
     assert ad.n_merges > 0 and len(calls) == 1
     balls, before, after = calls[0]
