@@ -66,7 +66,7 @@ class Adaptivity:
         self.tops = np.zeros(tuple(np.maximum(np.ceil(extent[:2] / self.column).astype(int), 1)))
         self.bottoms = np.zeros_like(self.tops)
         self.seed = np.ones(self.grid.n_cells, dtype=np.uint8)  # cells changed since the last pass
-        self.near = np.zeros(self.grid.n_cells, dtype=np.uint8)  # cells of this pass's changes
+        self.near = np.zeros(self.grid.n_cells, dtype=np.uint8)  # scratch of flag_near
         self._near_tmp = np.zeros_like(self.near)
         self.n_classified = 0
         self.status = np.zeros(cap, dtype=np.int8)
@@ -213,9 +213,7 @@ class Adaptivity:
             changed &= ~self.dead[:n]
             # the particles near the changes settle into them without gaining kinetic energy
             # during the next frame (sim.kernels.pbd.update_velocities)
-            self.near[:] = 0
-            seed_cells(st.x, n, changed, g.origin, g.inv_h, g.dims, self.near)
-            flag_near(st.x, n, p.adaptive_settle_reach * p.radius, g.origin, g.inv_h, g.dims, self.near,
+            flag_near(st.x, n, changed, p.adaptive_settle_reach * p.radius, g.origin, g.inv_h, g.dims, self.near,
                       self._near_tmp, st.flags, FLAG_SETTLE)  # fmt: skip
             s.settle_pending = True
             seed_cells(before, n, pushed, *seed)

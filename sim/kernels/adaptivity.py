@@ -166,45 +166,72 @@ def could_change(mass, cooldown, calm, flags, radius, held_count, held_wall, n, 
 
 
 @njit()
-def _dilate_axis(src, dst, dims, axis, k):
-    """dst = src with every flagged cell widened by ``k`` cells both ways along ``axis``."""
-    na, nb, nc = dims[0], dims[1], dims[2]
-    size = dims[axis]
-    for a in range(na if axis != 0 else 1):
-        for b in range(nb if axis != 1 else 1):
-            for c in range(nc if axis != 2 else 1):
+def _dilate_axis(src, dst, dims, lo, hi, axis, k):
+    """dst = src widened by ``k`` cells both ways along ``axis``, inside the box of cells [lo, hi]."""
+    nb, nc = dims[1], dims[2]
+    stride = nb * nc if axis == 0 else (nc if axis == 1 else 1)
+    first = [lo[0], lo[1], lo[2]]
+    last = [hi[0], hi[1], hi[2]]
+    last[axis] = first[axis]  # the lines along ``axis`` start on this face of the box
+    for a in range(first[0], last[0] + 1):
+        for b in range(first[1], last[1] + 1):
+            for c in range(first[2], last[2] + 1):
                 base = (a * nb + b) * nc + c
-                stride = nb * nc if axis == 0 else (nc if axis == 1 else 1)
-                last = -(1 << 30)  # index of the last flagged cell seen on this line
-                for t in range(size):
-                    if src[base + t * stride]:
-                        last = t
-                    dst[base + t * stride] = 1 if t - last <= k else 0
-                last = 1 << 30
-                for t in range(size - 1, -1, -1):
-                    if src[base + t * stride]:
-                        last = t
-                    if last - t <= k:
-                        dst[base + t * stride] = 1
+                seen = -(1 << 30)  # the last flagged cell on the line, going up
+                for t in range(lo[axis], hi[axis] + 1):
+                    q = base + (t - lo[axis]) * stride
+                    if src[q]:
+                        seen = t
+                    dst[q] = 1 if t - seen <= k else 0
+                seen = 1 << 30  # going down
+                for t in range(hi[axis], lo[axis] - 1, -1):
+                    q = base + (t - lo[axis]) * stride
+                    if src[q]:
+                        seen = t
+                    if seen - t <= k:
+                        dst[q] = 1
 
 
 @njit()
-def flag_near(x, n, reach, origin, inv_h, dims, cells, tmp, flags, bit):
-    """Set ``bit`` in ``flags`` for the rows ``i < n`` within about ``reach`` [m] of a flagged cell.
+def flag_near(x, n, select, reach, origin, inv_h, dims, cells, tmp, flags, bit):
+    """Set ``bit`` in ``flags`` for the rows ``i < n`` near a row with ``select[i]``.
 
-    ``cells`` holds one uint8 per cell of the grid ``origin``, ``inv_h``, ``dims``; a row is
-    flagged when its cell lies within k = ceil(reach / h) cells of a flagged one along every
-    axis: every row within ``reach`` of a flagged cell, and some up to one cell farther. The
-    flagged cells are widened by k along each axis in turn, so the cost does not grow with the
-    reach; ``cells`` and ``tmp`` (scratch of the same size) are overwritten.
+    On the grid ``origin``, ``inv_h``, ``dims``, a row is flagged when its cell lies within
+    k = ceil(reach / h) cells of a selected row's cell along every axis: every row within
+    ``reach`` [m] of a selected one, and some up to two cells farther. The selected cells are
+    widened by k along each axis in turn, inside their bounding box grown by k, so the cost does
+    not grow with the reach or the grid. ``cells`` and ``tmp`` (one uint8 per cell) are scratch.
     """
     k = int(math.ceil(reach * inv_h))
-    _dilate_axis(cells, tmp, dims, 0, k)
-    _dilate_axis(tmp, cells, dims, 1, k)
-    _dilate_axis(cells, tmp, dims, 2, k)
+    lo = np.empty(3, dtype=np.int64)
+    hi = np.empty(3, dtype=np.int64)
+    lo[:] = 1 << 30
+    hi[:] = -1
+    for i in range(n):
+        if select[i]:
+            a, b, c = cell_coords(x[i, 0], x[i, 1], x[i, 2], origin, inv_h, dims)
+            lo[0], lo[1], lo[2] = min(lo[0], a), min(lo[1], b), min(lo[2], c)
+            hi[0], hi[1], hi[2] = max(hi[0], a), max(hi[1], b), max(hi[2], c)
+    if hi[0] < 0:
+        return
+    for axis in range(3):
+        lo[axis] = max(lo[axis] - k, 0)
+        hi[axis] = min(hi[axis] + k, dims[axis] - 1)
+    for a in range(lo[0], hi[0] + 1):
+        for b in range(lo[1], hi[1] + 1):
+            base = (a * dims[1] + b) * dims[2]
+            for c in range(lo[2], hi[2] + 1):
+                cells[base + c] = 0
+    for i in range(n):
+        if select[i]:
+            a, b, c = cell_coords(x[i, 0], x[i, 1], x[i, 2], origin, inv_h, dims)
+            cells[(a * dims[1] + b) * dims[2] + c] = 1
+    _dilate_axis(cells, tmp, dims, lo, hi, 0, k)
+    _dilate_axis(tmp, cells, dims, lo, hi, 1, k)
+    _dilate_axis(cells, tmp, dims, lo, hi, 2, k)
     for i in range(n):
         a, b, c = cell_coords(x[i, 0], x[i, 1], x[i, 2], origin, inv_h, dims)
-        if tmp[(a * dims[1] + b) * dims[2] + c]:
+        if lo[0] <= a <= hi[0] and lo[1] <= b <= hi[1] and lo[2] <= c <= hi[2] and tmp[(a * dims[1] + b) * dims[2] + c]:
             flags[i] |= bit
 
 

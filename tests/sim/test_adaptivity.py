@@ -95,19 +95,19 @@ def test_cool_down_blocks_only_the_change_back():
     assert not any(may_split(i, mass, cooldown, flags, 4.0) for i in range(3))
 
 
-def test_flag_near_flags_the_rows_within_the_reach_in_cells_of_a_flagged_cell():
+def test_flag_near_flags_the_rows_within_the_reach_in_cells_of_a_selected_row():
     rng = np.random.default_rng(5)
     dims = np.array([7, 5, 6])
     origin, inv_h = np.zeros(3), 10.0  # cells of 0.1 m
     x = rng.random((300, 3)) * dims / inv_h
-    cells = (rng.random(dims.prod()) < 0.02).astype(np.uint8)
-    flagged_cells = np.argwhere(cells.reshape(dims))
-    for reach in (0.0, 0.05, 0.1, 0.25):
+    own = np.floor(x * inv_h).astype(int)
+    for reach, share in ((0.0, 0.02), (0.05, 0.02), (0.1, 0.01), (0.25, 0.01), (0.1, 0.0)):
+        select = rng.random(300) < share
         flags = np.zeros(300, dtype=np.int32)
-        flag_near(x, 300, reach, origin, inv_h, dims, cells.copy(), np.zeros_like(cells), flags, np.int32(8))
+        cells = np.ones(dims.prod(), dtype=np.uint8)  # scratch: whatever it held does not matter
+        flag_near(x, 300, select, reach, origin, inv_h, dims, cells, np.ones_like(cells), flags, np.int32(8))
         k = int(np.ceil(reach * inv_h))
-        own = np.floor(x * inv_h).astype(int)
-        expected = (np.abs(own[:, None, :] - flagged_cells[None]).max(axis=2) <= k).any(axis=1)
+        expected = (np.abs(own[:, None, :] - own[select][None]).max(axis=2) <= k).any(axis=1)
         np.testing.assert_array_equal(flags == 8, expected)
 
 
