@@ -70,6 +70,8 @@ class Adaptivity:
         self._near_tmp = np.zeros_like(self.near)
         self.n_classified = 0
         self.status = np.zeros(cap, dtype=np.int8)
+        self._todo = np.zeros(cap, dtype=np.int8)  # scratch of classify
+        self._work = np.zeros(cap, dtype=np.int64)
         self.partner = np.zeros(cap, dtype=np.int64)
         self.removed = np.zeros(cap, dtype=np.int64)
         self.directions = np.zeros((cap, 3))
@@ -138,7 +140,7 @@ class Adaptivity:
             p.adaptive_surface_depth * p.radius, p.adaptive_isolated,
             p.adaptive_split_offset, p.adaptive_merge_offset, p.adaptive_planar_ratio, p.adaptive_merge_speed,
             has_bucket, s._bucket_boxes, b.rotation if has_bucket else s._eye,
-            b.position if has_bucket else s._zero3, bucket_reach, st.surface, self.status,
+            b.position if has_bucket else s._zero3, bucket_reach, st.surface, self.status, self._todo, self._work,
         )  # fmt: skip
         self.seed[:] = 0
         nbr = (s.grid.nbr, s.grid.count)

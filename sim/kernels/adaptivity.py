@@ -250,7 +250,7 @@ def _any_seed(seed, a0, a1, b0, b1, c0, c1, dims):
 def classify(x, v, radius, mass, cooldown, calm, flags, n, origin, inv_h, dims, start, order, seed, reach, shell, r_max,
              lo, hi, heavy_mass, calm_time,
              tops, bottoms, column, surface_depth, n_isolated, split_offset, merge_offset, planar_ratio, merge_speed,
-             has_bucket, bucket_boxes, b_rot, b_trans, bucket_reach, surface, status):  # fmt: skip
+             has_bucket, bucket_boxes, b_rot, b_trans, bucket_reach, surface, status, todo, work):  # fmt: skip
     """Classify every LR particle as boundary, neutral or mergeable.
 
     A particle is *boundary* if (a) it has at most ``n_isolated`` neighbours within ``reach``
@@ -294,29 +294,47 @@ def classify(x, v, radius, mass, cooldown, calm, flags, n, origin, inv_h, dims, 
         has_bucket, bucket_boxes, b_rot, b_trans: the bucket. bucket_reach: [m].
         surface: in/out, (>= n,) float64: the offset of test (b), inf where (a) or (c) holds.
         status: output, (>= n,) int8: BOUNDARY, NEUTRAL or MERGEABLE.
+        todo, work: scratch, (>= n,) int8 and int64.
 
     Returns:
         the number of particles whose tests (a)-(c) were recomputed.
     """
-    examined = 0
+    # which particles need their tests (a)-(c) recomputed: listed first, then shared out evenly
+    # (they cluster where something moved, which a split of the index range would not balance)
     for i in prange(n):
-        mergeable = may_merge(i, calm, cooldown, flags, calm_time)
-        if not (mergeable or may_split(i, mass, cooldown, flags, heavy_mass)):
+        todo[i] = 0
+        if not (may_merge(i, calm, cooldown, flags, calm_time) or may_split(i, mass, cooldown, flags, heavy_mass)):
             # can neither split nor merge: not examined (its offset is recomputed when it can)
             surface[i] = math.nan
-            status[i] = NEUTRAL
             continue
-        reach_r = reach * radius[i]
-        box = max(reach_r + max(r_max - radius[i], 0.0), radius[i] + r_max + shell)
+        todo[i] = 1
+        box = _classify_box(i, radius, reach, r_max, shell)
+        a0, b0, c0 = cell_coords(x[i, 0] - box, x[i, 1] - box, x[i, 2] - box, origin, inv_h, dims)
+        a1, b1, c1 = cell_coords(x[i, 0] + box, x[i, 1] + box, x[i, 2] + box, origin, inv_h, dims)
+        if math.isnan(surface[i]) or _any_seed(seed, a0, a1, b0, b1, c0, c1, dims):
+            todo[i] = 2
+    examined = 0
+    for i in range(n):
+        if todo[i] == 2:
+            work[examined] = i
+            examined += 1
+    for k in prange(examined):
+        i = work[k]
+        box = _classify_box(i, radius, reach, r_max, shell)
         px = x[i, 0]
         py = x[i, 1]
         pz = x[i, 2]
         a0, b0, c0 = cell_coords(px - box, py - box, pz - box, origin, inv_h, dims)
         a1, b1, c1 = cell_coords(px + box, py + box, pz + box, origin, inv_h, dims)
-        if math.isnan(surface[i]) or _any_seed(seed, a0, a1, b0, b1, c0, c1, dims):
-            examined += 1
-            surface[i] = _surface_offset(i, x, radius, px, py, pz, box, reach_r, a0, a1, b0, b1, c0, c1, dims, start,
-                                         order, shell, lo, hi, n_isolated, planar_ratio)  # fmt: skip
+        surface[i] = _surface_offset(i, x, radius, px, py, pz, box, reach * radius[i], a0, a1, b0, b1, c0, c1, dims,
+                                     start, order, shell, lo, hi, n_isolated, planar_ratio)  # fmt: skip
+    for i in prange(n):
+        if todo[i] == 0:
+            status[i] = NEUTRAL
+            continue
+        px = x[i, 0]
+        py = x[i, 1]
+        pz = x[i, 2]
         offset = surface[i]
         ca = min(max(int((px - lo[0]) / column), 0), tops.shape[0] - 1)
         cb = min(max(int((py - lo[1]) / column), 0), tops.shape[1] - 1)
@@ -329,7 +347,8 @@ def classify(x, v, radius, mass, cooldown, calm, flags, n, origin, inv_h, dims, 
             speed = math.sqrt(v[i, 0] ** 2 + v[i, 1] ** 2 + v[i, 2] ** 2)
             # hysteresis in depth as well: a merge raises the particle's top by up to a radius
             deep = inside > surface_depth + 2.0 * radius[i]
-            if (offset < merge_offset or deep) and speed < merge_speed and mergeable:
+            if (offset < merge_offset or deep) and speed < merge_speed and may_merge(i, calm, cooldown, flags,
+                                                                                       calm_time):
                 st = MERGEABLE
         if st != BOUNDARY and has_bucket:
             phi, _, _, _ = rigid_sdf(px, py, pz, bucket_boxes, b_rot, b_trans)
@@ -337,6 +356,12 @@ def classify(x, v, radius, mass, cooldown, calm, flags, n, origin, inv_h, dims, 
                 st = BOUNDARY
         status[i] = st
     return examined
+
+
+@njit(inline="always")
+def _classify_box(i, radius, reach, r_max, shell):
+    """Half side [m] of the box around particle ``i`` that holds every neighbour its tests (a)-(c) see."""
+    return max(reach * radius[i] + max(r_max - radius[i], 0.0), radius[i] + r_max + shell)
 
 
 @njit(inline="always")
