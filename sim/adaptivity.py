@@ -134,8 +134,8 @@ class Adaptivity:
             speed = float(np.linalg.norm(b.velocity)) + abs(b.pitch_rate) * self.bucket_arm
             bucket_reach += speed * p.adaptive_interval * p.frame_dt
         self.n_classified = classify(
-            st.x, st.v, st.radius, st.mass, st.cooldown, st.calm, st.flags, n, g.origin, g.inv_h, g.dims, g.start, g.order,
-            self.seed, self.reach, 2.0 * p.radius, s.max_radius, s.domain_lo, s.domain_hi,
+            st.x, st.v, st.radius, st.mass, st.cooldown, st.calm, st.flags, n, g.origin, g.inv_h, g.dims, g.start,
+            g.order, self.seed, self.reach, 2.0 * p.radius, s.max_radius, s.domain_lo, s.domain_hi,
             p.base_mass * 1.0000001, p.adaptive_calm_time, self.tops, self.bottoms, self.column,
             p.adaptive_surface_depth * p.radius, p.adaptive_isolated,
             p.adaptive_split_offset, p.adaptive_merge_offset, p.adaptive_planar_ratio, p.adaptive_merge_speed,
@@ -191,8 +191,8 @@ class Adaptivity:
             if s.hr is not None:  # the pairs' spheres, whose grains go into the merged ones below
                 old_balls = np.concatenate([np.column_stack([st.x[rows], st.radius[rows]]) for rows in (first, second)])
             k, lost = merge_pairs(st.x, st.v, st.v_held, st.mass, st.inv_mass, st.radius, st.level, st.cooldown,
-                                  st.flags, n, self.partner, p.base_mass, p.adaptive_cooldown, *nbr, *held, *walls, *cells,
-                                  *scratch, *wall_scratch, self.removed)  # fmt: skip
+                                  st.flags, n, self.partner, p.base_mass, p.adaptive_cooldown, *nbr, *held, *walls,
+                                  *cells, *scratch, *wall_scratch, self.removed)  # fmt: skip
             self.n_merges = k
             self.n_unheld += lost
         if self.n_merges or self.n_splits:

@@ -128,8 +128,7 @@ class HRParticles:
         self._advect(0.0, project_only=True, force=True)
 
     def update(self, dt: float, force: bool = True) -> None:
-        """Carry grains into merged spheres, re-seed grains lost for too long, then advect all
-        grains for ``dt`` [s] by the LR field.
+        """Carry grains into merged spheres, re-seed lost grains, advect all for ``dt`` [s] by the LR field.
 
         The merges noted by :meth:`place_in_merged` since the last update come first; re-seeding
         comes next so that the advection's collider projection also covers the

@@ -152,9 +152,12 @@ def note_frame(x, x_frame, v, flags, moved_bit, cooldown, calm, n, frame_dt, slo
 
 @njit()
 def could_change(mass, cooldown, calm, flags, radius, held_count, held_wall, n, heavy_mass, calm_time):
-    """A pass could change something: some particle :func:`may_split` (heavier than ``heavy_mass``
-    [kg]) or :func:`may_merge` (calm for ``calm_time`` [s]), or some contact or collider distance
-    is held (``sim.kernels.held``), which a pass updates."""
+    """Whether a pass could change anything (returns at the first reason found).
+
+    Some particle :func:`may_split` (heavier than ``heavy_mass`` [kg]) or :func:`may_merge` (calm
+    for ``calm_time`` [s]), or some contact or collider distance is held (``sim.kernels.held``),
+    which a pass updates.
+    """
     for i in range(n):
         if held_count[i] > 0 or may_split(i, mass, cooldown, flags, heavy_mass) or may_merge(i, calm, cooldown, flags,
                                                                                               calm_time):
@@ -167,7 +170,7 @@ def could_change(mass, cooldown, calm, flags, radius, held_count, held_wall, n, 
 
 @njit()
 def _dilate_axis(src, dst, dims, lo, hi, axis, k):
-    """dst = src widened by ``k`` cells both ways along ``axis``, inside the box of cells [lo, hi]."""
+    """Write to ``dst`` the cells of ``src`` widened by ``k`` both ways along ``axis``, in the box [lo, hi]."""
     nb, nc = dims[1], dims[2]
     stride = nb * nc if axis == 0 else (nc if axis == 1 else 1)
     first = [lo[0], lo[1], lo[2]]
