@@ -192,7 +192,8 @@ class Adaptivity:
                 old_balls = np.concatenate([np.column_stack([st.x[rows], st.radius[rows]]) for rows in (first, second)])
             k, lost = merge_pairs(st.x, st.v, st.v_held, st.mass, st.inv_mass, st.radius, st.level, st.cooldown,
                                   st.flags, n, self.partner, p.base_mass, p.adaptive_cooldown, *nbr, *held, *walls,
-                                  *cells, *scratch, *wall_scratch, self.removed)  # fmt: skip
+                                  *cells, *scratch, *wall_scratch, self.removed,
+                                  s.max_radius if self.n_splits else 0.0)  # fmt: skip
             self.n_merges = k
             self.n_unheld += lost
         if self.n_merges or self.n_splits:

@@ -667,7 +667,7 @@ def hold_pushed(x, radius, n, pushed, origin, inv_h, dims, start, order, search,
 def merge_pairs(x, v, v_held, mass, inv_mass, radius, level, cooldown, flags, n, partner, base_mass, cooldown_time,
                 nbr, nbr_count, held_count, held_row, held_dist, held_wall, lo, hi, obstacles, origin, inv_h, dims,
                 start, order, search, dead, second_child, cand, touched, load, wall_touched, wall_load,
-                removed):  # fmt: skip
+                removed, moved):  # fmt: skip
     """Merge each pair (paper Eq. 1) into its lower index; returns (removed rows, unheld contacts).
 
     m = m1 + m2; v = (m1 v1 + m2 v2) / m (also for the held-back velocity); r = cbrt(r1^3 + r2^3);
@@ -678,7 +678,14 @@ def merge_pairs(x, v, v_held, mass, inv_mass, radius, level, cooldown, flags, n,
     compaction (after the caller's collider push-out); the merged particle's cool-down restarts.
     ``second_child`` names the children appended by this pass's splits; ``cand``, ``touched``,
     ``load``, ``wall_touched`` and ``wall_load`` are scratch.
+
+    The new overlaps of a merged particle c are searched in the grid (sorted before the pass)
+    within r_c + the largest radius + how far any particle moved since the sort: ``moved`` [m]
+    (by the splits) at first, then also by the merges so far; never beyond ``search`` [m].
     """
+    r_max = 0.0
+    for i in range(n):
+        r_max = max(r_max, radius[i])
     k = 0
     lost = 0
     for i in range(n):
@@ -697,8 +704,11 @@ def merge_pairs(x, v, v_held, mass, inv_mass, radius, level, cooldown, flags, n,
         m1 = mass[i]
         m2 = mass[j]
         m = m1 + m2
+        shift = 0.0
         for a in range(3):
-            x[i, a] = (m1 * x[i, a] + m2 * x[j, a]) / m
+            com = (m1 * x[i, a] + m2 * x[j, a]) / m
+            shift += (com - x[i, a]) ** 2
+            x[i, a] = com
             v[i, a] = (m1 * v[i, a] + m2 * v[j, a]) / m
             v_held[i, a] = (m1 * v_held[i, a] + m2 * v_held[j, a]) / m
         mass[i] = m
@@ -709,7 +719,10 @@ def merge_pairs(x, v, v_held, mass, inv_mass, radius, level, cooldown, flags, n,
         flags[i] &= ~FLAG_SPLIT
         dead[j] = True
         lost += _hold_around(i, x, radius, m_near, cand, touched, load, held_count, held_row, held_dist)
-        lost += _hold_new_overlaps(i, x, radius, origin, inv_h, dims, start, order, search, dead, second_child,
+        moved = max(moved, math.sqrt(shift))
+        r_max = max(r_max, radius[i])
+        reach = min(search, radius[i] + r_max + moved)
+        lost += _hold_new_overlaps(i, x, radius, origin, inv_h, dims, start, order, reach, dead, second_child,
                                    held_count, held_row, held_dist)  # fmt: skip
         hold_walls(i, x, radius, held_wall, lo, hi, obstacles, wall_touched, wall_load)
         removed[k] = j

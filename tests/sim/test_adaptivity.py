@@ -52,7 +52,7 @@ def test_merge_conserves_mass_momentum_and_volume():
     partner = np.array([1, 0, -1, -1])
     removed = np.zeros(4, dtype=np.int64)
     k, _ = merge_pairs(s.x, s.v, s.v_held, s.mass, s.inv_mass, s.radius, s.level, s.cooldown, s.flags, 2, partner, 1.0,
-                       0.3, *_lists_and_scratch(s), removed)  # fmt: skip
+                       0.3, *_lists_and_scratch(s), removed, 0.0)  # fmt: skip
     n = compact((s.x, s.v, s.v_held), (s.mass, s.inv_mass, s.radius, s.cooldown), s.flags, s.level, s.held_count,
                 s.held_row, s.held_dist, s.held_wall, 2, removed, k)  # fmt: skip
     assert n == 1
