@@ -19,6 +19,7 @@ import numpy as np
 from sim.errors import SimulationError
 from sim.kernels.adaptivity import (
     BOUNDARY,
+    SPLIT_MASSES,
     classify,
     column_extent,
     compact,
@@ -114,7 +115,7 @@ class Adaptivity:
             return
         if not (self._changed or self._due or s.bucket is not None) or not could_change(
             st.mass, st.cooldown, st.calm, st.flags, st.radius, st.held_count, st.held_wall, n,
-            p.base_mass * 1.0000001, p.adaptive_calm_time,
+            SPLIT_MASSES * p.base_mass, p.adaptive_calm_time,
         ):  # fmt: skip
             self.n_skipped += 1
             return
@@ -136,7 +137,7 @@ class Adaptivity:
         self.n_classified = classify(
             st.x, st.v, st.radius, st.mass, st.cooldown, st.calm, st.flags, n, g.origin, g.inv_h, g.dims, g.start,
             g.order, self.seed, self.reach, 2.0 * p.radius, s.max_radius, s.domain_lo, s.domain_hi,
-            p.base_mass * 1.0000001, p.adaptive_calm_time, self.tops, self.bottoms, self.column,
+            SPLIT_MASSES * p.base_mass, p.adaptive_calm_time, self.tops, self.bottoms, self.column,
             p.adaptive_surface_depth * p.radius, p.adaptive_isolated,
             p.adaptive_split_offset, p.adaptive_merge_offset, p.adaptive_planar_ratio, p.adaptive_merge_speed,
             has_bucket, s._bucket_boxes, b.rotation if has_bucket else s._eye,
@@ -150,7 +151,7 @@ class Adaptivity:
         self.second_child[:n] = -1
         self.n_unheld = 0
         # split first: children are appended, so the neighbour lists of the old rows stay valid
-        heavy = (self.status[:n] == BOUNDARY) & (st.mass[:n] > p.base_mass * 1.0000001)
+        heavy = (self.status[:n] == BOUNDARY) & (st.mass[:n] > SPLIT_MASSES * p.base_mass)
         heavy &= (st.cooldown[:n] <= 0) | ((st.flags[:n] & FLAG_SPLIT) != 0)  # as kernels.adaptivity.may_split
         k = int(heavy.sum())
         self.n_splits = 0

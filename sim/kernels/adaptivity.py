@@ -20,6 +20,10 @@ from sim.kernels.held import (
 from sim.kernels.neighbors import cell_coords
 from sim.state import FLAG_SPLIT
 
+#: A boundary particle splits when it holds at least this many base masses (less: one child
+#: would be lighter than the base mass); the factor keeps exact multiples above it.
+SPLIT_MASSES = 2.0 * (1.0 - 1e-7)
+
 #: Classification results (:func:`classify`).
 BOUNDARY = 0
 NEUTRAL = 1
@@ -767,11 +771,16 @@ def split_particles(x, v, v_held, mass, inv_mass, radius, level, cooldown, flags
                     directions, cooldown_time, capacity, nbr, nbr_count, held_count, held_row, held_dist,
                     held_wall, lo, hi, obstacles, origin, inv_h, dims, start, order, search, dead, second_child, cand,
                     touched, load, wall_touched, wall_load):  # fmt: skip
-    """Split every boundary particle heavier than the base mass in two (paper Eq. 2).
+    """Split every boundary particle of at least twice the base mass in two (paper Eq. 2).
 
-    Children get m / 2, radius r / cbrt(2) and the parent's velocity (momentum and kinetic
-    energy conserved), placed at x +- r_c u along the unit vector ``directions[i]`` drawn by
-    the caller. The second child is appended (``second_child[i]`` names it); both restart their
+    A particle of k base masses (merges add whole base masses) splits into floor(k / 2) and
+    the rest: m / 2 each and radius r / cbrt(2) for even k, as in Eq. 2; for odd k the nearest
+    whole halves, so that no child is lighter than the base mass (halving 3 base masses would
+    leave children of 1.5 and then 0.75, finer than the base resolution). Radii keep the volume
+    (r_child^3 / r^3 = m_child / m); both children get the parent's velocity (momentum and
+    kinetic energy conserved) and touch, placed along the unit vector ``directions[i]`` drawn by
+    the caller about the parent's centre, which stays their centre of mass. The second child is
+    appended (``second_child[i]`` names it); both restart their
     cool-down. Each child holds every contact that overlaps or whose neighbour touched the
     parent, and its distance to every wall, floor or obstacle the parent touched
     (``sim.kernels.held``). Rows marked ``dead`` are skipped as neighbours.
@@ -779,7 +788,7 @@ def split_particles(x, v, v_held, mass, inv_mass, radius, level, cooldown, flags
     Returns (new live count, unheld contacts), or (-1, 0) with nothing written if the children
     would not fit in ``capacity``.
     """
-    heavy = base_mass * 1.0000001
+    heavy = SPLIT_MASSES * base_mass
     need = 0
     for i in range(n):
         if status[i] == BOUNDARY and may_split(i, mass, cooldown, flags, heavy) and not dead[i]:
@@ -797,20 +806,24 @@ def split_particles(x, v, v_held, mass, inv_mass, radius, level, cooldown, flags
         wall_load[:] = 0.0
         wall_touch(i, x, radius, held_wall, lo, hi, obstacles, wall_touched, wall_load)
         forget_held(i, held_count, held_row, held_dist)
-        half = 0.5 * mass[i]
-        rc = radius[i] / 2.0 ** (1.0 / 3.0)
+        m = mass[i]
+        k = math.floor(m / base_mass + 1e-6)  # whole base masses
+        m_c = 0.5 * m if k % 2 == 0 else (k // 2) * base_mass  # the appended child
+        m_i = m - m_c
+        r_i = radius[i] * (m_i / m) ** (1.0 / 3.0)
+        r_c = radius[i] * (m_c / m) ** (1.0 / 3.0)
         c = m_new
         for a in range(3):
-            off = rc * directions[i, a]
-            x[c, a] = x[i, a] - off
-            x[i, a] = x[i, a] + off
+            span = (r_i + r_c) * directions[i, a]
+            x[c, a] = x[i, a] - (m_i / m) * span
+            x[i, a] = x[i, a] + (m_c / m) * span
             v[c, a] = v[i, a]
             v_held[c, a] = v_held[i, a]
-        for idx in (i, c):
-            mass[idx] = half
-            inv_mass[idx] = 1.0 / half
-            radius[idx] = rc
-            level[idx] = np.int8(max(round(math.log2(half / base_mass)), 0))
+        for idx, m_child, r_child in ((i, m_i, r_i), (c, m_c, r_c)):
+            mass[idx] = m_child
+            inv_mass[idx] = 1.0 / m_child
+            radius[idx] = r_child
+            level[idx] = np.int8(max(round(math.log2(m_child / base_mass)), 0))
             cooldown[idx] = cooldown_time
             flags[idx] = flags[i] | FLAG_SPLIT
         held_count[c] = 0

@@ -82,6 +82,26 @@ def test_split_conserves_mass_momentum_energy_and_appends_one_child():
     np.testing.assert_allclose(np.linalg.norm(s.x[0] - s.x[2]), 2 * s.radius[0], rtol=1e-12)
 
 
+def test_a_split_leaves_no_child_lighter_than_the_base_mass():
+    """Odd multiples split into whole base masses about their centre of mass; below two base masses nothing splits."""
+    s = _state([3.0, 1.5, 5.0], [[0.5, 0.0, 0.0], [0.0, 0.0, 0.0], [0.0, 0.0, -1.0]], [0.144, 0.114, 0.171])
+    com0 = s.mass[:3, None] * s.x[:3]
+    vol0 = s.radius[:3] ** 3
+    status = np.array([BOUNDARY] * 3 + [0] * 3, dtype=np.int8)
+    u = np.zeros((6, 3))
+    u[:, 2] = 1.0
+    n, _ = split_particles(s.x, s.v, s.v_held, s.mass, s.inv_mass, s.radius, s.level, s.cooldown, s.flags, 3, status,
+                           1.0, u, 0.3, s.capacity, *_lists_and_scratch(s))  # fmt: skip
+    assert n == 5  # 1.5 base masses cannot split into two of at least one
+    assert sorted(s.mass[[0, 3]]) == [1.0, 2.0] and sorted(s.mass[[2, 4]]) == [2.0, 3.0] and s.mass[1] == 1.5
+    for parent, child in ((0, 3), (2, 4)):
+        pair = [parent, child]
+        np.testing.assert_allclose(s.mass[pair] @ s.x[pair], com0[parent], rtol=1e-12)
+        np.testing.assert_allclose((s.radius[pair] ** 3).sum(), vol0[parent], rtol=1e-12)
+        np.testing.assert_allclose(np.linalg.norm(s.x[parent] - s.x[child]), s.radius[pair].sum(), rtol=1e-12)
+        np.testing.assert_array_equal(s.v[parent], s.v[child])
+
+
 def test_cool_down_blocks_only_the_change_back():
     mass = np.array([4.0, 4.0, 4.0])
     calm = np.full(3, 1.0)
@@ -256,8 +276,8 @@ def test_classifying_only_where_something_moved_matches_a_full_classification(na
 
     runs = [build() for _ in range(2)]
     partial = 0
-    # the bucket keeps most of the small bed moving for its first 2.3 s: run on past it
-    for _ in range(160 if name == "excavator" else 100):
+    # the bucket keeps most of the small bed moving for its first 3.3 s: run on past it
+    for _ in range(260 if name == "excavator" else 100):
         runs[1].adaptivity.seed[:] = 1  # every cell changed: classify everything
         before = runs[0].state.n  # the pass classifies the particles alive before it
         for s in runs:
