@@ -20,6 +20,7 @@ from sim.kernels.pbd import (
     max_displacement,
     predict,
     project_colliders,
+    solve_iterations,
     update_velocities,
 )
 from sim.kernels.upsample import sphere_cap_heights
@@ -230,11 +231,9 @@ class Simulator:
             jacobi_pass(s.x_prev, s.x_prev, n, *common, False, 0.0, 0.0, 1.0, False, *acc, *colliders, rot0, tr0,
                         self._eye, self._zero3, 0.0, 0.0, *wall_acc, True, s.x_pred, s.correction)  # fmt: skip
             s.x_prev, s.correction = s.correction, s.x_prev
-        for it in range(p.iterations):
-            jacobi_pass(s.x_pred, s.x_prev, n, *common, True, p.friction_static, p.friction_kinetic, p.relaxation,
-                        it == 0, *acc, *colliders, rot1, tr1, mrot, mtr, p.bucket_friction_static,
-                        p.bucket_friction_kinetic, *wall_acc, False, s.x_pred, s.correction)  # fmt: skip
-            s.x_pred, s.correction = s.correction, s.x_pred
+        solve_iterations(p.iterations, s.x_pred, s.x_prev, n, *common, True, p.friction_static, p.friction_kinetic,
+                         p.relaxation, *acc, *colliders, rot1, tr1, mrot, mtr, p.bucket_friction_static,
+                         p.bucket_friction_kinetic, *wall_acc, s.correction)  # fmt: skip
         update_velocities(s.x_pred, s.x_prev, n, dt, p.max_speed, p.sleep_speed, self._wall_n[:, 6], s.v,
                           s.v_held, s.x, s.flags, FLAG_MOVED, FLAG_SETTLE if settle else np.int32(0), self._v_start,
                           s.radius, self.domain_lo, self.domain_hi, self.obstacles, s.held_wall, has_bucket,

@@ -319,6 +319,31 @@ def jacobi_pass(src, ref, n, radius, inv_mass, contact_row, contact_count, conta
         dst[i, 2] = pz
 
 
+@njit()
+def solve_iterations(iterations, pos, ref, n, radius, inv_mass, contact_row, contact_count, contact_rest,
+                     friction, mu_s, mu_k, omega, pair_n, pair_t, lo, hi, wall_mu_s, wall_mu_k, obstacles,
+                     held_wall, has_bucket, bucket_boxes, b_rot, b_trans, m_rot, m_trans, bucket_mu_s, bucket_mu_k,
+                     wall_n, wall_t, scratch):  # fmt: skip
+    """``iterations`` :func:`jacobi_pass` calls of one substep, ``pos`` -> ``pos`` in place.
+
+    The passes alternate between ``pos`` and ``scratch`` (>= n, 3; overwritten), the first one
+    resetting the friction accumulators; one call instead of one per iteration saves the
+    dispatch of the many arguments. Arguments as for :func:`jacobi_pass`.
+    """
+    src = pos
+    dst = scratch
+    for it in range(iterations):
+        jacobi_pass(src, ref, n, radius, inv_mass, contact_row, contact_count, contact_rest, friction, mu_s, mu_k,
+                    omega, it == 0, pair_n, pair_t, lo, hi, wall_mu_s, wall_mu_k, obstacles, held_wall, has_bucket,
+                    bucket_boxes, b_rot, b_trans, m_rot, m_trans, bucket_mu_s, bucket_mu_k, wall_n, wall_t, False,
+                    scratch, dst)  # fmt: skip
+        src, dst = dst, src
+    if iterations % 2:  # the result is in scratch
+        for i in range(n):
+            for a in range(3):
+                pos[i, a] = scratch[i, a]
+
+
 @njit(inline="always")
 def _project_point(i, px, py, pz, ri, lo, hi, obstacles, held_wall, has_bucket, bucket_boxes, b_rot, b_trans, ball,
                    wall_n, wall_t):  # fmt: skip
