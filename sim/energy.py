@@ -40,7 +40,9 @@ def run(scene: str, frames: int, *, scale: float = 1.0, seed: int = 0) -> dict:
         something), ``changes`` (merges plus splits in them), ``pass_ratio_max`` (largest
         KE after / before a pass), ``substep_ratio_median`` and ``substep_ratio_max`` (KE after
         the next substep with / without the pass), ``over_tolerance`` (passes above 1 % plus the
-        floor), the same after the rest of that frame (``frame_ratio_median``,
+        floor), ``over_before`` (passes after whose next substep the energy is above its value
+        before the pass by more than 1 % plus the floor, the weaker test: gravity alone can fail
+        it in a falling scene), the same after the rest of that frame (``frame_ratio_median``,
         ``frame_ratio_max``, ``over_tolerance_frame``: energy a pass only defers shows there) and
         ``worst`` (the frame most over after the substep).
     """
@@ -96,6 +98,8 @@ def run(scene: str, frames: int, *, scale: float = 1.0, seed: int = 0) -> dict:
         "substep_ratio_median": statistics.median(sub_ratios) if sub_ratios else 1.0,
         "substep_ratio_max": max(sub_ratios, default=1.0),
         "over_tolerance": sum(e > 0 for e in substep_excess),
+        "over_before": sum(r["after_substep"] > (1 + TOLERANCE) * r["before"] + r["changed"] * floor_per_particle
+                           for r in rows),
         "frame_ratio_median": statistics.median(frame_ratios) if frame_ratios else 1.0,
         "frame_ratio_max": max(frame_ratios, default=1.0),
         "over_tolerance_frame": sum(excess(r, "after_frame") > 0 for r in rows),
