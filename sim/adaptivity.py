@@ -18,7 +18,6 @@ import numpy as np
 
 from sim.errors import SimulationError
 from sim.kernels.adaptivity import (
-    BOUNDARY,
     SPLIT_MASSES,
     classify,
     column_extent,
@@ -30,11 +29,12 @@ from sim.kernels.adaptivity import (
     note_frame,
     pair_for_merge,
     seed_cells,
+    split_candidates,
     split_particles,
 )
 from sim.kernels.held import tighten_held, update_held, update_walls
 from sim.neighbors import NeighborGrid
-from sim.state import FIELD_SUPPORT, FLAG_MOVED, FLAG_SETTLE, FLAG_SPLIT, HELD_SLOTS
+from sim.state import FIELD_SUPPORT, FLAG_MOVED, FLAG_SETTLE, HELD_SLOTS
 
 
 class Adaptivity:
@@ -72,6 +72,7 @@ class Adaptivity:
         self.n_classified = 0
         self.status = np.zeros(cap, dtype=np.int8)
         self._todo = np.zeros(cap, dtype=np.int8)  # scratch of classify
+        self._splitting = np.zeros(cap, dtype=np.bool_)  # the particles a pass splits
         self._work = np.zeros(cap, dtype=np.int64)
         self.partner = np.zeros(cap, dtype=np.int64)
         self.removed = np.zeros(cap, dtype=np.int64)
@@ -151,9 +152,8 @@ class Adaptivity:
         self.second_child[:n] = -1
         self.n_unheld = 0
         # split first: children are appended, so the neighbour lists of the old rows stay valid
-        heavy = (self.status[:n] == BOUNDARY) & (st.mass[:n] > SPLIT_MASSES * p.base_mass)
-        heavy &= (st.cooldown[:n] <= 0) | ((st.flags[:n] & FLAG_SPLIT) != 0)  # as kernels.adaptivity.may_split
-        k = int(heavy.sum())
+        k = split_candidates(self.status, st.mass, st.cooldown, st.flags, n, p.base_mass, self._splitting)
+        heavy = self._splitting[:n]
         self.n_splits = 0
         if k:
             seed_cells(st.x, n, heavy, *seed)  # the parents' places
@@ -161,7 +161,7 @@ class Adaptivity:
             u /= np.linalg.norm(u, axis=1, keepdims=True)
             self.directions[:n][heavy] = u
             new_n, lost = split_particles(st.x, st.v, st.v_held, st.mass, st.inv_mass, st.radius, st.level,
-                                          st.cooldown, st.flags, n, self.status, p.base_mass, self.directions,
+                                          st.cooldown, st.flags, n, self._splitting, p.base_mass, self.directions,
                                           p.adaptive_cooldown, st.capacity, *nbr, *held, *walls, *cells,
                                           *scratch, *wall_scratch)  # fmt: skip
             if new_n < 0:

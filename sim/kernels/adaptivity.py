@@ -767,11 +767,25 @@ def compact(arrays3, arrays1, flags, level, held_count, held_row, held_dist, hel
 
 
 @njit()
-def split_particles(x, v, v_held, mass, inv_mass, radius, level, cooldown, flags, n, status, base_mass,
+def split_candidates(status, mass, cooldown, flags, n, base_mass, out):
+    """Mark in ``out`` (>= n,) bool the boundary particles that split now; returns their number.
+
+    A particle splits when its ``status`` is ``BOUNDARY`` and it :func:`may_split` (at least
+    ``SPLIT_MASSES`` base masses, no merge cool-down).
+    """
+    k = 0
+    for i in range(n):
+        out[i] = status[i] == BOUNDARY and may_split(i, mass, cooldown, flags, SPLIT_MASSES * base_mass)
+        k += out[i]
+    return k
+
+
+@njit()
+def split_particles(x, v, v_held, mass, inv_mass, radius, level, cooldown, flags, n, splitting, base_mass,
                     directions, cooldown_time, capacity, nbr, nbr_count, held_count, held_row, held_dist,
                     held_wall, lo, hi, obstacles, origin, inv_h, dims, start, order, search, dead, second_child, cand,
                     touched, load, wall_touched, wall_load):  # fmt: skip
-    """Split every boundary particle of at least twice the base mass in two (paper Eq. 2).
+    """Split every particle marked in ``splitting`` (:func:`split_candidates`) in two (paper Eq. 2).
 
     A particle of k base masses (merges add whole base masses) splits into floor(k / 2) and
     the rest: m / 2 each and radius r / cbrt(2) for even k, as in Eq. 2; for odd k the nearest
@@ -788,17 +802,16 @@ def split_particles(x, v, v_held, mass, inv_mass, radius, level, cooldown, flags
     Returns (new live count, unheld contacts), or (-1, 0) with nothing written if the children
     would not fit in ``capacity``.
     """
-    heavy = SPLIT_MASSES * base_mass
     need = 0
     for i in range(n):
-        if status[i] == BOUNDARY and may_split(i, mass, cooldown, flags, heavy) and not dead[i]:
+        if splitting[i] and not dead[i]:
             need += 1
     if n + need > capacity:
         return -1, 0
     m_new = n
     lost = 0
     for i in range(n):
-        if not (status[i] == BOUNDARY and may_split(i, mass, cooldown, flags, heavy) and not dead[i]):
+        if not splitting[i] or dead[i]:
             continue
         m_near = _gather_touching(i, -1, x, radius, nbr, nbr_count, held_count, held_row, held_dist, dead,
                                   second_child, cand, touched, load)  # fmt: skip

@@ -13,6 +13,7 @@ from sim.kernels.adaptivity import (
     may_merge,
     may_split,
     merge_pairs,
+    split_candidates,
     split_particles,
 )
 from sim.state import FLAG_SPLIT, HELD_SLOTS, ParticleState
@@ -24,6 +25,13 @@ def _state(masses, velocities, radii):
     rng = np.random.default_rng(0)
     s.add(rng.random((k, 3)), np.asarray(velocities, float), np.asarray(masses, float), np.asarray(radii, float))
     return s
+
+
+def _splitting(s, status, n):
+    """The rows a pass would split, by the kernels' rule (split_candidates)."""
+    out = np.zeros(s.capacity, dtype=np.bool_)
+    split_candidates(status, s.mass, s.cooldown, s.flags, n, 1.0, out)
+    return out
 
 
 def _lists_and_scratch(s):
@@ -71,8 +79,8 @@ def test_split_conserves_mass_momentum_energy_and_appends_one_child():
     status = np.array([BOUNDARY, BOUNDARY, 0, 0], dtype=np.int8)
     u = np.zeros((4, 3))
     u[0] = [0.0, 0.6, 0.8]
-    n, _ = split_particles(s.x, s.v, s.v_held, s.mass, s.inv_mass, s.radius, s.level, s.cooldown, s.flags, 2, status,
-                           1.0, u, 0.3, s.capacity, *_lists_and_scratch(s))  # fmt: skip
+    n, _ = split_particles(s.x, s.v, s.v_held, s.mass, s.inv_mass, s.radius, s.level, s.cooldown, s.flags, 2,
+                           _splitting(s, status, 2), 1.0, u, 0.3, s.capacity, *_lists_and_scratch(s))  # fmt: skip
     assert n == 3  # only the heavy particle splits
     assert np.all(s.cooldown[[0, 2]] == 0.3) and np.all(s.flags[[0, 2]] & FLAG_SPLIT) and not s.flags[1] & FLAG_SPLIT
     np.testing.assert_allclose(s.mass[:3].sum(), mass0, rtol=1e-12)
@@ -90,8 +98,8 @@ def test_a_split_leaves_no_child_lighter_than_the_base_mass():
     status = np.array([BOUNDARY] * 3 + [0] * 3, dtype=np.int8)
     u = np.zeros((6, 3))
     u[:, 2] = 1.0
-    n, _ = split_particles(s.x, s.v, s.v_held, s.mass, s.inv_mass, s.radius, s.level, s.cooldown, s.flags, 3, status,
-                           1.0, u, 0.3, s.capacity, *_lists_and_scratch(s))  # fmt: skip
+    n, _ = split_particles(s.x, s.v, s.v_held, s.mass, s.inv_mass, s.radius, s.level, s.cooldown, s.flags, 3,
+                           _splitting(s, status, 3), 1.0, u, 0.3, s.capacity, *_lists_and_scratch(s))  # fmt: skip
     assert n == 5  # 1.5 base masses cannot split into two of at least one
     assert sorted(s.mass[[0, 3]]) == [1.0, 2.0] and sorted(s.mass[[2, 4]]) == [2.0, 3.0] and s.mass[1] == 1.5
     for parent, child in ((0, 3), (2, 4)):
@@ -135,8 +143,9 @@ def test_split_overflow_reports_without_writing():
     s = _state([2.0, 2.0], [[0, 0, 0], [0, 0, 0]], [0.1, 0.1])
     before = s.x.copy()
     status = np.array([BOUNDARY, BOUNDARY, 0, 0], dtype=np.int8)
-    n, _ = split_particles(s.x, s.v, s.v_held, s.mass, s.inv_mass, s.radius, s.level, s.cooldown, s.flags, 2, status,
-                           1.0, np.ones((4, 3)) / np.sqrt(3), 0.3, 3, *_lists_and_scratch(s))  # fmt: skip
+    n, _ = split_particles(s.x, s.v, s.v_held, s.mass, s.inv_mass, s.radius, s.level, s.cooldown, s.flags, 2,
+                           _splitting(s, status, 2), 1.0, np.ones((4, 3)) / np.sqrt(3), 0.3, 3,
+                           *_lists_and_scratch(s))  # fmt: skip
     assert n == -1
     np.testing.assert_array_equal(s.x, before)
     assert MERGEABLE != BOUNDARY
