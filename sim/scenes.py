@@ -123,6 +123,7 @@ def _excavator(params: SimParams, rng: np.random.Generator, scale: float) -> Sim
     sim = Simulator(params, domain_lo=lo, domain_hi=hi, capacity=2 * n, obstacles=divider, bucket=bucket,
                     max_radius=_max_radius(params))  # fmt: skip
     sim.add_particles(x)
+    sim.settle()  # the bed is at rest when the run starts
     sim.controller = scoop_controller(length_scale=c)
     del rng  # the close-packed bed is exact; kept for a uniform builder signature
     return sim

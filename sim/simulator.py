@@ -146,6 +146,59 @@ class Simulator:
         if self.adaptivity is not None:
             self.adaptivity.invalidate()
 
+    def settle(self, max_frames: int = 300, speed: float | None = None, hold: float = 0.25) -> int:
+        """Let the particles come to rest before the run: the scene's preparation, not part of it.
+
+        Runs frames with the controller, the bucket and the adaptivity off until every LR particle
+        has been slower than ``speed`` [m/s] (default ``params.sleep_speed``) for ``hold`` [s] (a
+        ringing bed passes through rest at every turn), or ``max_frames`` have run; then zeroes
+        the velocities and resets the clock to 0. A lattice built touching is not
+        yet in equilibrium under gravity: the solver compresses it within a few frames, and the
+        bed rings for about half a second unless it is settled first.
+
+        Returns:
+            the number of frames run.
+
+        Raises:
+            ValueError: ``max_frames`` is not a positive int, ``speed`` is not positive or ``hold``
+                is negative.
+        """
+        if isinstance(max_frames, bool) or not isinstance(max_frames, (int, np.integer)) or max_frames < 1:
+            raise ValueError(f"max_frames must be a positive int, got {max_frames!r}")
+        speed = self.params.sleep_speed if speed is None else speed
+        for name, value, least in (("speed", speed, "positive"), ("hold", hold, "non-negative")):
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+                raise ValueError(f"{name} must be a finite number, got {value!r}")
+            if value < 0 or (value == 0 and least == "positive"):
+                raise ValueError(f"{name} must be {least}, got {value!r}")
+        controller, adaptivity = self.controller, self.adaptivity
+        b = self.bucket
+        motion = (b.velocity.copy(), b.pitch_rate) if b is not None else None
+        self.controller = self.adaptivity = None
+        if b is not None:
+            b.set_velocity((0.0, 0.0, 0.0), 0.0)
+        s = self.state
+        frames = 0
+        resting = 0  # frames in a row with every particle slower than speed
+        try:
+            while frames < max_frames and resting * self.params.frame_dt < hold:
+                self._frame()
+                frames += 1
+                slow = np.max(np.einsum("ij,ij->i", s.v[: s.n], s.v[: s.n]), initial=0.0) < speed * speed
+                resting = resting + 1 if slow else 0
+        finally:
+            self.controller, self.adaptivity = controller, adaptivity
+            if b is not None:
+                b.set_velocity(*motion)
+        s.v[: s.n] = 0.0
+        s.v_held[: s.n] = 0.0
+        self.time = 0.0
+        self.frame = 0
+        self._hr_force = True
+        if adaptivity is not None:
+            adaptivity.invalidate()
+        return frames
+
     def invalidate_neighbors(self) -> None:
         """Force a neighbour-list rebuild at the next substep (after particles were changed)."""
         self._grid_dirty = True

@@ -358,7 +358,7 @@ def classify(x, v, radius, mass, cooldown, calm, flags, n, origin, inv_h, dims, 
                                                                                        calm_time):
                 st = MERGEABLE
         if st != BOUNDARY and has_bucket:
-            phi, _, _, _ = rigid_sdf(px, py, pz, bucket_boxes, b_rot, b_trans)
+            phi, _, _, _ = rigid_sdf(px, py, pz, bucket_boxes, b_rot, b_trans, bucket_reach)
             if phi < bucket_reach:
                 st = BOUNDARY
         status[i] = st

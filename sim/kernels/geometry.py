@@ -40,16 +40,21 @@ def box_sdf(qx, qy, qz, cx, cy, cz, bx, by, bz):
 
 
 @njit(inline="always")
-def boxes_sdf(qx, qy, qz, boxes):
+def boxes_sdf(qx, qy, qz, boxes, reach):
     """Signed distance [m] and normal of the union of boxes ``boxes`` (B, 6) = centre, half extents.
 
-    Returns ``(inf, 0, 0, 1)`` when there are no boxes.
+    Only boxes within ``reach`` [m] of q are evaluated (a cheap per-axis test skips the others,
+    which are farther than that); returns ``(inf, 0, 0, 1)`` when none is, or there are no
+    boxes. Any result below ``reach`` is the exact one (``math.inf``: always exact).
     """
     best = math.inf
     bnx = 0.0
     bny = 0.0
     bnz = 1.0
     for b in range(boxes.shape[0]):
+        if (abs(qx - boxes[b, 0]) - boxes[b, 3] > reach or abs(qy - boxes[b, 1]) - boxes[b, 4] > reach
+                or abs(qz - boxes[b, 2]) - boxes[b, 5] > reach):  # fmt: skip
+            continue
         phi, nx, ny, nz = box_sdf(
             qx, qy, qz, boxes[b, 0], boxes[b, 1], boxes[b, 2], boxes[b, 3], boxes[b, 4], boxes[b, 5]
         )
@@ -62,10 +67,11 @@ def boxes_sdf(qx, qy, qz, boxes):
 
 
 @njit(inline="always")
-def rigid_sdf(px, py, pz, boxes, rot, trans):
+def rigid_sdf(px, py, pz, boxes, rot, trans, reach):
     """Signed distance [m] and world normal of a box union posed by rotation ``rot`` and ``trans``.
 
     ``boxes`` are given in the body frame; world point p maps to body point q = rot^T (p - trans).
+    Boxes farther than ``reach`` [m] are skipped, as in :func:`boxes_sdf`.
     """
     rx = px - trans[0]
     ry = py - trans[1]
@@ -73,7 +79,7 @@ def rigid_sdf(px, py, pz, boxes, rot, trans):
     qx = rot[0, 0] * rx + rot[1, 0] * ry + rot[2, 0] * rz
     qy = rot[0, 1] * rx + rot[1, 1] * ry + rot[2, 1] * rz
     qz = rot[0, 2] * rx + rot[1, 2] * ry + rot[2, 2] * rz
-    phi, nx, ny, nz = boxes_sdf(qx, qy, qz, boxes)
+    phi, nx, ny, nz = boxes_sdf(qx, qy, qz, boxes, reach)
     wx = rot[0, 0] * nx + rot[0, 1] * ny + rot[0, 2] * nz
     wy = rot[1, 0] * nx + rot[1, 1] * ny + rot[1, 2] * nz
     wz = rot[2, 0] * nx + rot[2, 1] * ny + rot[2, 2] * nz
@@ -84,7 +90,7 @@ def rigid_sdf(px, py, pz, boxes, rot, trans):
 def rigid_sdf_points(x, n, boxes, rot, trans, out):
     """Signed distance [m] of the first ``n`` points ``x`` (>= n, 3) to a posed box union -> ``out``."""
     for i in prange(n):
-        phi, _, _, _ = rigid_sdf(x[i, 0], x[i, 1], x[i, 2], boxes, rot, trans)
+        phi, _, _, _ = rigid_sdf(x[i, 0], x[i, 1], x[i, 2], boxes, rot, trans, math.inf)
         out[i] = phi
 
 

@@ -192,7 +192,7 @@ def collider_distance(slot, px, py, pz, lo, hi, obstacles):
     if slot == 5:
         if obstacles.shape[0] == 0:
             return math.inf
-        phi, _, _, _ = boxes_sdf(px, py, pz, obstacles)
+        phi, _, _, _ = boxes_sdf(px, py, pz, obstacles, math.inf)
         return phi
     q = px if slot < 2 else (py if slot < 4 else pz)
     axis = 0 if slot < 2 else (1 if slot < 4 else 2)

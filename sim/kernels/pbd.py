@@ -214,13 +214,13 @@ def _collide_point(i, px, py, pz, ri, ref, friction, first,
             bz = pz - b_ball[2]
             if bx * bx + by * by + bz * bz >= (b_ball[3] + ri) ** 2:  # clear of the bucket's ball
                 continue
-            phi, nx, ny, nz = rigid_sdf(px, py, pz, bucket_boxes, b_rot, b_trans)
+            phi, nx, ny, nz = rigid_sdf(px, py, pz, bucket_boxes, b_rot, b_trans, ri)
             mu_s = bucket_mu_s
             mu_k = bucket_mu_k
         elif slot == 5:
             if obstacles.shape[0] == 0:
                 continue
-            phi, nx, ny, nz = boxes_sdf(px, py, pz, obstacles)
+            phi, nx, ny, nz = boxes_sdf(px, py, pz, obstacles, max(ri, held_wall[i, 5]))
             mu_s = wall_mu_s
             mu_k = wall_mu_k
         else:
@@ -422,10 +422,7 @@ def update_velocities(x_pred, x_prev, n, dt, max_speed, sleep_speed, bucket_cont
         settling = (flags[i] & settle) != 0 and (
             speed * speed > v_start[i, 0] ** 2 + v_start[i, 1] ** 2 + v_start[i, 2] ** 2
         )
-        if settling:
-            for a in range(3):
-                v[i, a] = v_start[i, a]
-        elif speed < sleep_speed and bucket_contact[i] <= 0.0:
+        if speed < sleep_speed and bucket_contact[i] <= 0.0:
             v_held[i, 0] = vx
             v_held[i, 1] = vy
             v_held[i, 2] = vz
@@ -438,6 +435,9 @@ def update_velocities(x_pred, x_prev, n, dt, max_speed, sleep_speed, bucket_cont
             x_pred[i, 2] = pz
             for a in range(3):
                 v[i, a] = 0.0
+        elif settling:
+            for a in range(3):
+                v[i, a] = v_start[i, a]
         else:
             if speed > max_speed:
                 s = max_speed / speed

@@ -262,7 +262,7 @@ def advect(xh, vh, lost, m, dt, gravity, lr_p, lr_v, lr_r, lr_inv_r2, r_max, ori
                         pz = lz[best_j] + dz * s
                 # colliders: bucket, obstacles, then the container (which wins)
                 for _ in range(3 if has_bucket else 0):  # repeated: a grain in a corner touches two plates
-                    phi, nx, ny, nz = rigid_sdf(px, py, pz, bucket_boxes, b_rot, b_trans)
+                    phi, nx, ny, nz = rigid_sdf(px, py, pz, bucket_boxes, b_rot, b_trans, r_hr)
                     if phi < r_hr:
                         px += (r_hr - phi) * nx
                         py += (r_hr - phi) * ny
@@ -279,7 +279,7 @@ def advect(xh, vh, lost, m, dt, gravity, lr_p, lr_v, lr_r, lr_inv_r2, r_max, ori
                             vy -= rn * ny
                             vz -= rn * nz
                 if obstacles.shape[0] > 0:
-                    phi, nx, ny, nz = boxes_sdf(px, py, pz, obstacles)
+                    phi, nx, ny, nz = boxes_sdf(px, py, pz, obstacles, r_hr)
                     if phi < r_hr:
                         px += (r_hr - phi) * nx
                         py += (r_hr - phi) * ny
@@ -510,7 +510,7 @@ def _own_cell_tops(xh, i0, i1, r_hr, alpha, x0, y0, x1, y1, floor, has_bucket, b
         ok = alpha[i] < 1.0
         if (ok and has_bucket and load_lo[0] <= px <= load_hi[0] and load_lo[1] <= py <= load_hi[1]
                 and load_lo[2] <= pz <= load_hi[2]):  # fmt: skip
-            phi, _, _, _ = rigid_sdf(px, py, pz, load_box, b_rot, b_trans)
+            phi, _, _, _ = rigid_sdf(px, py, pz, load_box, b_rot, b_trans, 0.0)
             ok = phi > 0.0
         keep[i] = ok
         if ok:

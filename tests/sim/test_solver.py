@@ -51,6 +51,53 @@ def test_settling_particles_move_apart_without_gaining_speed_for_one_frame():
     assert abs(s.lr.v[0, 0]) > 0.1
 
 
+def test_settling_frame_leaves_a_sleeping_particle_where_it_rests():
+    """A particle that would sleep stays put in a settling frame too: the frame after an
+    adaptivity pass does not make the resting packing around the changes sag."""
+    from sim.state import FLAG_SETTLE
+
+    s = _box_sim()
+    r = s.params.radius
+    s.add_particles([[1.0, 1.0, r]])
+    s.step(5)
+    s.state.flags[:1] |= FLAG_SETTLE
+    s.settle_pending = True
+    s.step(1)
+    assert s.lr.x[0, 2] == pytest.approx(r, abs=1e-9)
+    assert np.abs(s.lr.v).max() == 0.0
+
+
+def test_settle_brings_a_touching_lattice_to_rest_and_resets_the_clock():
+    """A close-packed bed filling a bin rings under gravity at first; settled, it stays put."""
+    s = sim.Simulator(sim.SimParams(), domain_lo=[0, 0, 0], domain_hi=[0.5, 0.5, 1.0], capacity=2000)
+    r = s.params.radius
+    s.add_particles(close_packing([0.0, 0.0, 0.0], [0.5, 0.5, 0.4], r))
+    probe = sim.Simulator(sim.SimParams(), domain_lo=[0, 0, 0], domain_hi=[0.5, 0.5, 1.0], capacity=2000)
+    probe.add_particles(s.lr.x)
+    probe.step(3)
+    assert np.linalg.norm(probe.lr.v, axis=1).max() > 0.05  # unsettled, the bed moves
+    frames = s.settle()
+    assert 15 <= frames < 300  # it rang, then held still for the hold time
+    assert s.time == 0.0 and s.frame == 0
+    assert np.abs(s.lr.v).max() == 0.0
+    z = s.lr.x[:, 2].copy()
+    s.step(30)
+    speed = np.linalg.norm(s.lr.v, axis=1)
+    assert speed.max() < s.params.sleep_speed
+    assert np.abs(s.lr.x[:, 2] - z).max() < 0.01 * r
+
+
+@pytest.mark.parametrize("kw", [{"max_frames": 0}, {"max_frames": 2.5}, {"speed": 0.0}, {"speed": -1.0},
+                                {"speed": math.nan}, {"hold": -0.1}, {"hold": math.inf}, {"hold": "1"}])
+def test_settle_rejects_bad_arguments_and_keeps_the_simulator_usable(kw):
+    s = _box_sim()
+    s.add_particles([[1.0, 1.0, 0.3]])
+    with pytest.raises(ValueError):
+        s.settle(**kw)
+    s.step(1)
+    assert s.frame == 1
+
+
 def test_resting_particle_stays_at_rest_on_the_floor():
     s = _box_sim()
     r = s.params.radius
