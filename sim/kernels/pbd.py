@@ -422,7 +422,10 @@ def update_velocities(x_pred, x_prev, n, dt, max_speed, sleep_speed, bucket_cont
         settling = (flags[i] & settle) != 0 and (
             speed * speed > v_start[i, 0] ** 2 + v_start[i, 1] ** 2 + v_start[i, 2] ** 2
         )
-        if speed < sleep_speed and bucket_contact[i] <= 0.0:
+        if settling:
+            for a in range(3):
+                v[i, a] = v_start[i, a]
+        elif speed < sleep_speed and bucket_contact[i] <= 0.0:
             v_held[i, 0] = vx
             v_held[i, 1] = vy
             v_held[i, 2] = vz
@@ -435,9 +438,6 @@ def update_velocities(x_pred, x_prev, n, dt, max_speed, sleep_speed, bucket_cont
             x_pred[i, 2] = pz
             for a in range(3):
                 v[i, a] = 0.0
-        elif settling:
-            for a in range(3):
-                v[i, a] = v_start[i, a]
         else:
             if speed > max_speed:
                 s = max_speed / speed

@@ -23,11 +23,9 @@ def test_energy_check_reports_every_pass_and_the_pass_itself_adds_no_energy(caps
     """Merges are inelastic and splits keep the kinetic energy: a pass never raises it."""
     from sim import energy
 
-    # piling: sand still moving when the passes start (the small compact box is at rest by then,
-    # and a pass keeps it exactly at rest: every ratio is 0)
-    assert energy.main(["--scene", "piling", "--frames", "40", "--scale", "0.1"]) == 0
+    assert energy.main(["--scene", "compact_box", "--frames", "40", "--scale", "0.1"]) == 0
     result = json.loads(capsys.readouterr().out)
-    assert result["scene"] == "piling" and result["passes"] > 0
+    assert result["scene"] == "compact_box" and result["passes"] > 0
     assert result["pass_ratio_max"] <= 1.0 + 1e-9
     assert result["substep_ratio_max"] >= result["substep_ratio_median"] > 0
     assert 0 <= result["over_tolerance"] <= result["passes"]

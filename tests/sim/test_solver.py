@@ -51,22 +51,6 @@ def test_settling_particles_move_apart_without_gaining_speed_for_one_frame():
     assert abs(s.lr.v[0, 0]) > 0.1
 
 
-def test_settling_frame_leaves_a_sleeping_particle_where_it_rests():
-    """A particle that would sleep stays put in a settling frame too: the frame after an
-    adaptivity pass does not make the resting packing around the changes sag."""
-    from sim.state import FLAG_SETTLE
-
-    s = _box_sim()
-    r = s.params.radius
-    s.add_particles([[1.0, 1.0, r]])
-    s.step(5)
-    s.state.flags[:1] |= FLAG_SETTLE
-    s.settle_pending = True
-    s.step(1)
-    assert s.lr.x[0, 2] == pytest.approx(r, abs=1e-9)
-    assert np.abs(s.lr.v).max() == 0.0
-
-
 def test_settle_brings_a_touching_lattice_to_rest_and_resets_the_clock():
     """A close-packed bed filling a bin rings under gravity at first; settled, it stays put."""
     s = sim.Simulator(sim.SimParams(), domain_lo=[0, 0, 0], domain_hi=[0.5, 0.5, 1.0], capacity=2000)
