@@ -152,9 +152,11 @@ class Simulator:
         Runs frames with the controller, the bucket and the adaptivity off until every LR particle
         has been slower than ``speed`` [m/s] (default ``params.sleep_speed``) for ``hold`` [s] (a
         ringing bed passes through rest at every turn), or ``max_frames`` have run; then zeroes
-        the velocities and resets the clock to 0. A lattice built touching is not
-        yet in equilibrium under gravity: the solver compresses it within a few frames, and the
-        bed rings for about half a second unless it is settled first.
+        the velocities and resets the clock to 0. The particles have been at rest for that final
+        stretch: it counts as calm time (``ParticleState.calm``) if ``speed`` is below
+        ``params.adaptive_merge_speed``, so a resting bed can merge from the first pass on. A
+        lattice built touching is not yet in equilibrium under gravity: the solver compresses it
+        within a few frames, and the bed rings for about half a second unless it is settled first.
 
         Returns:
             the number of frames run.
@@ -192,6 +194,7 @@ class Simulator:
                 b.set_velocity(*motion)
         s.v[: s.n] = 0.0
         s.v_held[: s.n] = 0.0
+        s.calm[: s.n] = resting * self.params.frame_dt if speed <= self.params.adaptive_merge_speed else 0.0
         self.time = 0.0
         self.frame = 0
         self._hr_force = True

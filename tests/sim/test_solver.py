@@ -64,6 +64,7 @@ def test_settle_brings_a_touching_lattice_to_rest_and_resets_the_clock():
     assert 15 <= frames < 300  # it rang, then held still for the hold time
     assert s.time == 0.0 and s.frame == 0
     assert np.abs(s.lr.v).max() == 0.0
+    np.testing.assert_allclose(s.state.calm[: s.lr.n], 15 * s.params.frame_dt)  # the rest it ended with
     z = s.lr.x[:, 2].copy()
     s.step(30)
     speed = np.linalg.norm(s.lr.v, axis=1)
