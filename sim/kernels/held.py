@@ -33,6 +33,8 @@ from sim.kernels.neighbors import gather_rows
 #: A neighbour counts as touching when its centre distance is below the rest distance times
 #: (1 + TOUCH_TOLERANCE); the same margin ends a held gap.
 TOUCH_TOLERANCE = 0.002
+#: A held gap pushed together by more than this fraction of r_i + r_j holds at the new distance.
+SQUEEZE_TOLERANCE = 0.1
 
 
 @njit(inline="always")
@@ -111,7 +113,10 @@ def update_held(x, v, radius, n, count, row, dist):
     each other: shrinking it would let what it carries drop by the shrink within one substep
     (measured: 0.2 mm per pass gave a sliding grain 0.1 m/s, 25 radii from any change), so the
     merged particle keeps the shape of the pair it replaced for each neighbour that still
-    leans on it.
+    leans on it. A gap that something pushed closer by more than ``SQUEEZE_TOLERANCE`` of
+    r_i + r_j is held at the new distance (an overlap hold if below r_i + r_j): it no longer
+    carries anything, and holding the old distance would throw the two apart once the push
+    stops (measured: a bucket-pressed pair of base particles 12 cm apart held at 22 cm, 2 m/s).
 
     Both sides compute the same from the same positions, so the entries stay symmetric; each
     particle writes only its own entries (race-free).
@@ -129,6 +134,8 @@ def update_held(x, v, radius, n, count, row, dist):
                 keep = rest < natural
             else:
                 keep = d <= rest * (1.0 + TOUCH_TOLERANCE)  # still in touch
+                if d < rest - SQUEEZE_TOLERANCE * natural:  # pushed together (by the bucket, a fall)
+                    rest = d
             if keep:
                 dist[i, s] = rest
                 s += 1

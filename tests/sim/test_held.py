@@ -53,6 +53,31 @@ def test_a_gap_keeps_its_distance_while_the_pair_touches_sliding_or_loaded():
     assert count.sum() == 0
 
 
+def test_a_gap_pushed_together_holds_at_the_new_distance():
+    """A gap squeezed by more than SQUEEZE_TOLERANCE of r_i + r_j (the bucket pressing the two
+    together) no longer holds its old distance, which would throw them apart; a small squeeze
+    (a loaded gap) keeps it."""
+    from sim.kernels.held import SQUEEZE_TOLERANCE
+
+    x = np.array([[0.0, 0.0, 0.0], [0.06, 0.0, 0.0]])
+    radius = np.full(2, 0.01)
+    v = np.array([[0.0, 0.0, 0.0], [-0.5, 0.0, 0.0]])
+    count, row, dist = _arrays(2)
+    assert hold(0, 1, 0.06, count, row, dist)
+    x[1, 0] = 0.06 - 0.5 * SQUEEZE_TOLERANCE * 0.02  # within the tolerance: kept
+    update_held(x, v, radius, 2, count, row, dist)
+    assert dist[0, 0] == dist[1, 0] == 0.06
+    x[1, 0] = 0.04  # pressed together by 2 cm: held where they are now, on both sides
+    update_held(x, v, radius, 2, count, row, dist)
+    assert count.tolist() == [1, 1] and dist[0, 0] == dist[1, 0] == 0.04
+    x[1, 0] = 0.015  # pressed into an overlap: an overlap hold at that distance
+    update_held(x, v, radius, 2, count, row, dist)
+    assert dist[0, 0] == dist[1, 0] == 0.015
+    x[1, 0] = 0.017  # which then only opens
+    update_held(x, v, radius, 2, count, row, dist)
+    assert dist[0, 0] == 0.017
+
+
 def test_hold_refuses_a_full_row_and_forget_clears_both_sides():
     count, row, dist = _arrays(HELD_SLOTS + 2)
     for k in range(1, HELD_SLOTS + 1):
