@@ -217,10 +217,11 @@ class HRParticles:
         ``balls`` (2k, 8): per old sphere of k merges its centre and radius [m], then the merged
         sphere's (see :func:`sim.kernels.upsample.place_in_merged`); noted by the adaptivity
         pass after it merged. The work is grain work, so it runs in the grains' update (and is
-        timed there); a restore drops what is noted.
+        timed there); a restore drops what is noted. ``balls`` is kept until then (not copied
+        when it is already a contiguous float64 array): pass a fresh array.
         """
         if balls.shape[0]:
-            self._pending_merges.append(np.array(balls, dtype=np.float64))
+            self._pending_merges.append(np.ascontiguousarray(balls, dtype=np.float64))
 
     def _place_in_merged(self, balls: np.ndarray) -> None:
         g = self._merge_grid
