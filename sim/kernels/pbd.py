@@ -117,10 +117,16 @@ def _particle_correction(i, pos, ref, inv_mass, contact_row, contact_count, cont
     """Averaged, relaxed correction of particle ``i`` from its particle contacts (Jacobi).
 
     Constraints are evaluated at ``pos``; friction slips are measured from ``ref``. A contact
-    counts once in the average, normal and friction together. The contact list (see
-    ``sim.kernels.held.attach_held``) keeps the centres of ``i`` and ``contact_row[i, a]`` at
-    least ``contact_rest[i, a]`` apart (r_i + r_j, or a held distance); ``pair_n`` / ``pair_t``
-    hold, per slot, the normal correction and the friction applied so far this substep.
+    counts once in the average, normal and friction together, and it keeps counting for the rest
+    of the substep once it has acted (its accumulated normal correction is positive): a particle
+    wedged between two contacts that take turns being active would otherwise move by the whole
+    relaxed correction of each in turn and, with ``omega`` > 1, swing between them, ending an
+    even number of iterations where it started (measured: a base particle wedged between two
+    resting merged ones fell asleep 17 mm inside one and later left it at 8.6 m/s).
+
+    The contact list (see ``sim.kernels.held.attach_held``) keeps the centres of ``i`` and
+    ``contact_row[i, a]`` at least ``contact_rest[i, a]`` apart (r_i + r_j, or a held distance);
+    ``pair_n`` / ``pair_t`` hold, per slot, the normal correction and the friction applied so far this substep.
     """
     px = pos[i, 0]
     py = pos[i, 1]
@@ -141,6 +147,8 @@ def _particle_correction(i, pos, ref, inv_mass, contact_row, contact_count, cont
             cx += dx
             cy += dy
             cz += dz
+            nc += 1
+        elif friction and pair_n[i, a] > 0.0:  # active earlier in the substep: still shares the average
             nc += 1
     if nc == 0:
         return 0.0, 0.0, 0.0

@@ -32,6 +32,21 @@ def test_overlap_without_pre_stabilization_pushes_apart_conserving_momentum():
     np.testing.assert_allclose(s.momentum(), 0.0, atol=1e-12)
 
 
+@pytest.mark.parametrize("iterations", [4, 5])
+def test_a_particle_wedged_between_two_heavy_ones_stays_between_them(iterations):
+    """Between two heavy particles 3.5 r apart a particle of radius r overlaps one or both: it
+    settles where the overlaps balance (1.75 r from each) instead of swinging from one contact to
+    the other under over-relaxation and leaving through one of them."""
+    s = _box_sim(gravity=0.0, sleep_speed=0.0, iterations=iterations, substeps=1)
+    r = s.params.radius
+    s.add_particles([[1.0, 1.0, 0.5], [1.0 + 1.4 * r, 1.0, 0.5], [1.0 + 3.5 * r, 1.0, 0.5]], mass=[1e3, 1.0, 1e3])
+    for _ in range(3):
+        s.step(1)
+        x = s.lr.x[:3, 0]
+        assert x[0] < x[1] < x[2]
+        assert abs((x[1] - x[0]) - (x[2] - x[1])) < 0.3 * r
+
+
 def test_settling_particles_move_apart_without_gaining_speed_for_one_frame():
     """FLAG_SETTLE (set by adaptivity around its changes): the overlap resolves, the particles
     keep their velocities until the frame ends; afterwards contacts make velocity again."""
