@@ -7,9 +7,10 @@ or letting the others fall into the gap, moves the packing around it, and in a p
 angle of repose that starts avalanches. So every contact the change touches is *held* at its
 current centre distance: the solver keeps the two centres at least that far apart, as it keeps
 r_i + r_j for an ordinary contact, with the same friction. Nothing moves when the change
-happens. A held overlap can only open: its rest distance follows the centres apart and the
-hold ends when it reaches r_i + r_j. A held gap (a neighbour that leaned on the old particle)
-lasts while the two stay in touch and move together, and ends when they part.
+happens. A held overlap opens as the centres part (its rest distance follows them) and ends
+when it reaches r_i + r_j; pushed closer, it holds at the new distance (see :func:`update_held`).
+A held gap (a neighbour that leaned on the old particle) lasts while the two stay in touch and
+move together, and ends when they part.
 
 The static colliders are held the same way: ``held_wall[i, slot]`` (slots 0-3 the walls x-,
 x+, y-, y+, 4 the floor, 5 the obstacles) is a distance the particle keeps from that collider
@@ -113,10 +114,14 @@ def update_held(x, v, radius, n, count, row, dist):
     each other: shrinking it would let what it carries drop by the shrink within one substep
     (measured: 0.2 mm per pass gave a sliding grain 0.1 m/s, 25 radii from any change), so the
     merged particle keeps the shape of the pair it replaced for each neighbour that still
-    leans on it. A gap that something pushed closer by more than ``SQUEEZE_TOLERANCE`` of
-    r_i + r_j is held at the new distance (an overlap hold if below r_i + r_j): it no longer
-    carries anything, and holding the old distance would throw the two apart once the push
-    stops (measured: a bucket-pressed pair of base particles 12 cm apart held at 22 cm, 2 m/s).
+    leans on it.
+
+    A hold that something pushed closer by more than ``SQUEEZE_TOLERANCE`` of r_i + r_j (a gap
+    or an overlap) is held at the new distance: it no longer carries anything, and holding the
+    old distance would throw the two apart once the push stops (measured: a bucket-pressed pair
+    of base particles 12 cm apart held at 22 cm, 2 m/s; in a resting pile a base particle
+    wedged between two merged ones whose overlap holds left it 8 mm too little room, pressed
+    20 mm into one of them for 30 frames until a neighbour moved, then 4.2 m/s).
 
     Both sides compute the same from the same positions, so the entries stay symmetric; each
     particle writes only its own entries (race-free).
@@ -134,8 +139,8 @@ def update_held(x, v, radius, n, count, row, dist):
                 keep = rest < natural
             else:
                 keep = d <= rest * (1.0 + TOUCH_TOLERANCE)  # still in touch
-                if d < rest - SQUEEZE_TOLERANCE * natural:  # pushed together (by the bucket, a fall)
-                    rest = d
+            if d < rest - SQUEEZE_TOLERANCE * natural:  # pushed together (by the bucket, a fall, the pile)
+                rest = d
             if keep:
                 dist[i, s] = rest
                 s += 1

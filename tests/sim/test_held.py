@@ -78,6 +78,24 @@ def test_a_gap_pushed_together_holds_at_the_new_distance():
     assert dist[0, 0] == 0.017
 
 
+def test_an_overlap_pushed_together_holds_at_the_new_distance():
+    """An overlap hold pressed closer by more than SQUEEZE_TOLERANCE of r_i + r_j (a particle
+    wedged in by the pile), asleep or not, takes the new distance instead of storing the push."""
+    from sim.kernels.held import SQUEEZE_TOLERANCE
+
+    x = np.array([[0.0, 0.0, 0.0], [0.015, 0.0, 0.0]])
+    radius = np.full(2, 0.01)
+    v = np.zeros((2, 3))  # both asleep
+    count, row, dist = _arrays(2)
+    assert hold(0, 1, 0.015, count, row, dist)
+    x[1, 0] = 0.015 - 0.5 * SQUEEZE_TOLERANCE * 0.02  # within the tolerance: kept
+    update_held(x, v, radius, 2, count, row, dist)
+    assert dist[0, 0] == dist[1, 0] == 0.015
+    x[1, 0] = 0.01  # pressed 5 mm closer
+    update_held(x, v, radius, 2, count, row, dist)
+    assert count.tolist() == [1, 1] and dist[0, 0] == dist[1, 0] == 0.01
+
+
 def test_hold_refuses_a_full_row_and_forget_clears_both_sides():
     count, row, dist = _arrays(HELD_SLOTS + 2)
     for k in range(1, HELD_SLOTS + 1):
