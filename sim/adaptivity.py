@@ -83,6 +83,7 @@ class Adaptivity:
         self.cand = np.zeros(width, dtype=np.int64)
         self.touched = np.zeros(width, dtype=np.bool_)
         self.load = np.zeros(width)
+        self.listed = np.zeros(cap, dtype=np.bool_)  # rows in cand (all False between uses)
         self.wall_touched = np.zeros(6, dtype=np.bool_)
         self.wall_load = np.zeros(6)
         self.n_merges = 0
@@ -146,7 +147,7 @@ class Adaptivity:
         )  # fmt: skip
         self.seed[:] = 0
         nbr = (s.grid.nbr, s.grid.count)
-        scratch = (self.dead, self.second_child, self.cand, self.touched, self.load)
+        scratch = (self.dead, self.second_child, self.cand, self.touched, self.load, self.listed)
         wall_scratch = (self.wall_touched, self.wall_load)
         self.dead[:n] = False  # appended children set their own rows
         self.second_child[:n] = -1

@@ -115,7 +115,7 @@ class SimParams:
     adaptive_surface_depth: float = _f(4.0, 0.0, 1e3)
     """The offset test applies only to particles whose top is within this many base radii of the
     top of the material above them; deeper ones are not near the free surface."""
-    adaptive_merge_offset: float = _f(0.12, 0.0, 1.0)
+    adaptive_merge_offset: float = _f(0.15, 0.0, 1.0)
     """Only particles whose neighbours' mean direction (as above) is shorter than this merge."""
     adaptive_planar_ratio: float = _f(0.08, 0.0, 1.0)
     """Neighbourhoods flatter than this eigenvalue ratio are thin layers (boundary)."""
@@ -129,7 +129,7 @@ class SimParams:
     adaptive_merge_room: float = _f(0.0, 0.0, 1e3)
     """If positive, a pair merges only if the merged sphere overlaps every other neighbour of
     the pair by at most this many base radii (0: no limit)."""
-    adaptive_calm_time: float = _f(0.3, 0.0, 100.0)
+    adaptive_calm_time: float = _f(0.2, 0.0, 100.0)
     """Only particles slower than ``adaptive_merge_speed`` for this long merge [s]: sand that has
     just stopped (a column about to collapse, a heap still settling) is left alone."""
     adaptive_cooldown: float = _f(0.3, 0.0, 100.0)

@@ -560,14 +560,15 @@ def pair_for_merge(x, v, mass, radius, n, status, nbr, count, max_mass, rel_spee
 
 @njit()
 def _gather_touching(i, j, x, radius, nbr, nbr_count, held_count, held_row, held_dist, dead, second_child, cand,
-                     touched, load):  # fmt: skip
+                     touched, load, listed):  # fmt: skip
     """Neighbours of ``i`` (and ``j`` if >= 0), before they change: returns their count.
 
     ``cand`` gets each distinct live neighbour row once (list and held neighbours, and the
     appended children of neighbours split in this pass), ``touched`` whether it touches ``i``
     or ``j`` now (centre distance below its rest distance times 1 + TOUCH_TOLERANCE) and
     ``load`` its largest compression (rest distance minus centre distance, >= 0) [m]: the
-    overlap by which the contact carries its share of the weight.
+    overlap by which the contact carries its share of the weight. ``listed`` (capacity,) bool
+    marks the rows already in ``cand``; it is all False on entry and again on return.
     """
     m = 0
     cap = nbr.shape[1]
@@ -580,15 +581,9 @@ def _gather_touching(i, j, x, radius, nbr, nbr_count, held_count, held_row, held
             k0 = nbr[p, a] if a < min(nbr_count[p], cap) else held_row[p, a - min(nbr_count[p], cap)]
             for extra in range(2):
                 k = k0 if extra == 0 else second_child[k0]
-                if k < 0 or k == i or k == j or dead[k]:
+                if k < 0 or k == i or k == j or dead[k] or listed[k] or m >= cand.shape[0]:
                     continue
-                seen = False
-                for t in range(m):
-                    if cand[t] == k:
-                        seen = True
-                        break
-                if seen or m >= cand.shape[0]:
-                    continue
+                listed[k] = True
                 hit = False
                 press = 0.0
                 for q in (i, j):
@@ -602,6 +597,8 @@ def _gather_touching(i, j, x, radius, nbr, nbr_count, held_count, held_row, held
                 touched[m] = hit
                 load[m] = press
                 m += 1
+    for t in range(m):
+        listed[cand[t]] = False
     return m
 
 
@@ -670,8 +667,8 @@ def hold_pushed(x, radius, n, pushed, origin, inv_h, dims, start, order, search,
 @njit()
 def merge_pairs(x, v, v_held, mass, inv_mass, radius, level, cooldown, flags, n, partner, base_mass, cooldown_time,
                 nbr, nbr_count, held_count, held_row, held_dist, held_wall, lo, hi, obstacles, origin, inv_h, dims,
-                start, order, search, dead, second_child, cand, touched, load, wall_touched, wall_load,
-                removed, moved):  # fmt: skip
+                start, order, search, dead, second_child, cand, touched, load, listed, wall_touched,
+                wall_load, removed, moved):  # fmt: skip
     """Merge each pair (paper Eq. 1) into its lower index; returns (removed rows, unheld contacts).
 
     m = m1 + m2; v = (m1 v1 + m2 v2) / m (also for the held-back velocity); r = cbrt(r1^3 + r2^3);
@@ -681,7 +678,7 @@ def merge_pairs(x, v, v_held, mass, inv_mass, radius, level, cooldown, flags, n,
     moves. The higher index is marked ``dead`` and listed in ``removed`` (ascending) for
     compaction (after the caller's collider push-out); the merged particle's cool-down restarts.
     ``second_child`` names the children appended by this pass's splits; ``cand``, ``touched``,
-    ``load``, ``wall_touched`` and ``wall_load`` are scratch.
+    ``load``, ``listed``, ``wall_touched`` and ``wall_load`` are scratch.
 
     The new overlaps of a merged particle c are searched in the grid (sorted before the pass)
     within r_c + the largest radius + how far any particle moved since the sort: ``moved`` [m]
@@ -697,7 +694,7 @@ def merge_pairs(x, v, v_held, mass, inv_mass, radius, level, cooldown, flags, n,
         if j < 0 or j < i:
             continue
         m_near = _gather_touching(i, j, x, radius, nbr, nbr_count, held_count, held_row, held_dist, dead,
-                                  second_child, cand, touched, load)  # fmt: skip
+                                  second_child, cand, touched, load, listed)  # fmt: skip
         wall_touched[:] = False
         wall_load[:] = 0.0
         wall_touch(i, x, radius, held_wall, lo, hi, obstacles, wall_touched, wall_load)
@@ -784,7 +781,7 @@ def split_candidates(status, mass, cooldown, flags, n, base_mass, out):
 def split_particles(x, v, v_held, mass, inv_mass, radius, level, cooldown, flags, n, splitting, base_mass,
                     directions, cooldown_time, capacity, nbr, nbr_count, held_count, held_row, held_dist,
                     held_wall, lo, hi, obstacles, origin, inv_h, dims, start, order, search, dead, second_child, cand,
-                    touched, load, wall_touched, wall_load):  # fmt: skip
+                    touched, load, listed, wall_touched, wall_load):  # fmt: skip
     """Split every particle marked in ``splitting`` (:func:`split_candidates`) in two (paper Eq. 2).
 
     A particle of k base masses (merges add whole base masses) splits into floor(k / 2) and
@@ -814,7 +811,7 @@ def split_particles(x, v, v_held, mass, inv_mass, radius, level, cooldown, flags
         if not splitting[i] or dead[i]:
             continue
         m_near = _gather_touching(i, -1, x, radius, nbr, nbr_count, held_count, held_row, held_dist, dead,
-                                  second_child, cand, touched, load)  # fmt: skip
+                                  second_child, cand, touched, load, listed)  # fmt: skip
         wall_touched[:] = False
         wall_load[:] = 0.0
         wall_touch(i, x, radius, held_wall, lo, hi, obstacles, wall_touched, wall_load)

@@ -45,7 +45,7 @@ def _lists_and_scratch(s):
         count[i] = len(others)
     width = 4 * (8 + HELD_SLOTS)
     scratch = (np.zeros(cap, dtype=np.bool_), np.full(cap, -1, dtype=np.int64), np.zeros(width, dtype=np.int64),
-               np.zeros(width, dtype=np.bool_), np.zeros(width))  # fmt: skip
+               np.zeros(width, dtype=np.bool_), np.zeros(width), np.zeros(cap, dtype=np.bool_))  # fmt: skip
     walls = (s.held_wall, np.full(3, -10.0), np.full(3, 10.0), np.zeros((0, 6)))
     one_cell = (np.full(3, -10.0), 0.01, np.ones(3, dtype=np.int64), np.array([0, s.n]), np.arange(cap), 1.0)
     return (nbr, count, s.held_count, s.held_row, s.held_dist, *walls, *one_cell, *scratch, np.zeros(6, dtype=np.bool_),
@@ -285,8 +285,9 @@ def test_classifying_only_where_something_moved_matches_a_full_classification(na
 
     runs = [build() for _ in range(2)]
     partial = 0
-    # the bucket keeps most of the small bed moving for its first 3.3 s: run on past it
-    for _ in range(260 if name == "excavator" else 100):
+    # the bucket keeps most of the small bed moving for its first 3.3 s, the small pile merges
+    # nearly all of its interior within 1.6 s and then changes little: run on past both
+    for _ in range({"excavator": 260, "piling": 130}.get(name, 100)):
         runs[1].adaptivity.seed[:] = 1  # every cell changed: classify everything
         before = runs[0].state.n  # the pass classifies the particles alive before it
         for s in runs:
