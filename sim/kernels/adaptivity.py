@@ -174,15 +174,19 @@ def could_change(mass, cooldown, calm, flags, radius, held_count, held_wall, n, 
 
 @njit()
 def _dilate_axis(src, dst, dims, lo, hi, axis, k):
-    """Write to ``dst`` the cells of ``src`` widened by ``k`` both ways along ``axis``, in the box [lo, hi]."""
+    """Write to ``dst`` the cells of ``src`` widened by ``k`` both ways along ``axis``, in the box [lo, hi].
+
+    ``lo`` and ``hi`` are 3-tuples of cell indices.
+    """
     nb, nc = dims[1], dims[2]
     stride = nb * nc if axis == 0 else (nc if axis == 1 else 1)
-    first = [lo[0], lo[1], lo[2]]
-    last = [hi[0], hi[1], hi[2]]
-    last[axis] = first[axis]  # the lines along ``axis`` start on this face of the box
-    for a in range(first[0], last[0] + 1):
-        for b in range(first[1], last[1] + 1):
-            for c in range(first[2], last[2] + 1):
+    # the lines along ``axis`` start on the box's lower face across it
+    last0 = lo[0] if axis == 0 else hi[0]
+    last1 = lo[1] if axis == 1 else hi[1]
+    last2 = lo[2] if axis == 2 else hi[2]
+    for a in range(lo[0], last0 + 1):
+        for b in range(lo[1], last1 + 1):
+            for c in range(lo[2], last2 + 1):
                 base = (a * nb + b) * nc + c
                 seen = -(1 << 30)  # the last flagged cell on the line, going up
                 for t in range(lo[axis], hi[axis] + 1):
@@ -210,20 +214,17 @@ def flag_near(x, n, select, reach, origin, inv_h, dims, cells, tmp, flags, bit):
     not grow with the reach or the grid. ``cells`` and ``tmp`` (one uint8 per cell) are scratch.
     """
     k = int(math.ceil(reach * inv_h))
-    lo = np.empty(3, dtype=np.int64)
-    hi = np.empty(3, dtype=np.int64)
-    lo[:] = 1 << 30
-    hi[:] = -1
+    lo0 = lo1 = lo2 = 1 << 30
+    hi0 = hi1 = hi2 = -1
     for i in range(n):
         if select[i]:
             a, b, c = cell_coords(x[i, 0], x[i, 1], x[i, 2], origin, inv_h, dims)
-            lo[0], lo[1], lo[2] = min(lo[0], a), min(lo[1], b), min(lo[2], c)
-            hi[0], hi[1], hi[2] = max(hi[0], a), max(hi[1], b), max(hi[2], c)
-    if hi[0] < 0:
+            lo0, lo1, lo2 = min(lo0, a), min(lo1, b), min(lo2, c)
+            hi0, hi1, hi2 = max(hi0, a), max(hi1, b), max(hi2, c)
+    if hi0 < 0:
         return
-    for axis in range(3):
-        lo[axis] = max(lo[axis] - k, 0)
-        hi[axis] = min(hi[axis] + k, dims[axis] - 1)
+    lo = (max(lo0 - k, 0), max(lo1 - k, 0), max(lo2 - k, 0))
+    hi = (min(hi0 + k, dims[0] - 1), min(hi1 + k, dims[1] - 1), min(hi2 + k, dims[2] - 1))
     for a in range(lo[0], hi[0] + 1):
         for b in range(lo[1], hi[1] + 1):
             base = (a * dims[1] + b) * dims[2]
