@@ -48,7 +48,8 @@ def run(scene: str, frames: int, *, scale: float = 1.0, seed: int = 0, modes=("f
 
     Returns:
         dict with ``scene``, ``frames`` and, per mode, ``n_lr_mean``, ``mean_ms`` and
-        ``median_ms`` per phase (``lr_update``, ``hr_update``, ``neighbor_search``, ``total``),
+        ``median_ms`` per phase (``lr_update``, ``hr_update``, ``neighbor_search``, ``total``, and
+        ``adaptivity``: the adaptivity passes, part of ``lr_update``),
         and ``heightmap_ms``: the median of 20 ``Simulator.heightmap`` calls of
         ``HEIGHTMAP_SHAPE`` cells over the container floor at the end of the run.
     """

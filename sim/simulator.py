@@ -29,8 +29,9 @@ from sim.params import SimParams
 from sim.state import FLAG_MOVED, FLAG_SETTLE, HELD_SLOTS, LRView, ParticleState
 from sim.upsample import HRParticles, _check_map_args
 
-#: Phase names of :attr:`Simulator.timings_ms`, as in the paper's Table 1.
-PHASES = ("lr_update", "hr_update", "neighbor_search", "total")
+#: Phase names of :attr:`Simulator.timings_ms`: the paper's Table 1 (LR update, HR update,
+#: neighbour search, total) and the adaptivity pass, which is part of the LR update (0 in fixed mode).
+PHASES = ("lr_update", "hr_update", "neighbor_search", "adaptivity", "total")
 
 
 class Simulator:
@@ -239,8 +240,11 @@ class Simulator:
         self.frame += 1
         if not all_finite(self.state.x, self.state.n):
             raise SimulationError(f"non-finite LR positions at frame {self.frame}; lower frame_dt or speeds")
+        t_pass = 0.0
         if self.adaptivity is not None:
+            t0 = time.perf_counter()
             self.adaptivity.apply()
+            t_pass = time.perf_counter() - t0
         t_hr = time.perf_counter()
         if self.hr is not None:
             self.hr.update(p.frame_dt, force=self._hr_force)
@@ -251,6 +255,7 @@ class Simulator:
         total = (t_end - t_start) * 1e3
         self.timings_ms["neighbor_search"] = t_ns * 1e3
         self.timings_ms["hr_update"] = (t_end - t_hr) * 1e3
+        self.timings_ms["adaptivity"] = t_pass * 1e3
         self.timings_ms["lr_update"] = total - t_ns * 1e3 - self.timings_ms["hr_update"]
         self.timings_ms["total"] = total
 

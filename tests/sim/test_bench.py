@@ -19,6 +19,14 @@ def test_bench_both_modes_prints_table1_layout(capsys):
     assert "| excavator | fixed |" in out and "| excavator | adaptive |" in out
 
 
+def test_the_adaptivity_pass_is_timed_as_part_of_the_lr_update():
+    """``adaptivity`` is the passes' share of ``lr_update``: 0 in fixed mode."""
+    result = bench.run("excavator", 8, scale=0.05, modes=("fixed", "adaptive"))
+    assert result["fixed"]["mean_ms"]["adaptivity"] == 0.0
+    ms = result["adaptive"]["mean_ms"]
+    assert 0.0 < ms["adaptivity"] < ms["lr_update"]
+
+
 def test_energy_check_reports_every_pass_and_the_pass_itself_adds_no_energy(capsys):
     """Merges are inelastic and splits keep the kinetic energy: a pass never raises it."""
     from sim import energy
