@@ -181,7 +181,7 @@ class Adaptivity:
         pairs = pair_for_merge(st.x, st.v, st.mass, st.radius, n, self.status, *nbr,
                                p.adaptive_max_mass * p.base_mass * 1.0000001, p.adaptive_merge_speed,
                                p.adaptive_merge_room * p.radius if p.adaptive_merge_room > 0 else np.inf,
-                               self.partner)  # fmt: skip
+                               self.partner, p.adaptive_grade)  # fmt: skip
         self.n_merges = 0
         if pairs:
             # the merged row's frame-start support ball grows to hold its partner's

@@ -513,8 +513,24 @@ def _calm_around(i, x, v, n, nbr, count, rel_speed):
     return True
 
 
+@njit(inline="always")
+def _graded(i, j, x, mass, radius, n, nbr, count, grade):
+    """The pair's merged mass is at most ``grade`` times that of every particle touching either."""
+    m = (mass[i] + mass[j]) / grade
+    for side in range(2):
+        p = i if side == 0 else j
+        for a in range(min(count[p], nbr.shape[1])):
+            k = nbr[p, a]
+            if k >= n or mass[k] >= m:
+                continue
+            d2 = (x[p, 0] - x[k, 0]) ** 2 + (x[p, 1] - x[k, 1]) ** 2 + (x[p, 2] - x[k, 2]) ** 2
+            if d2 < (1.1 * (radius[p] + radius[k])) ** 2:
+                return False
+    return True
+
+
 @njit()
-def pair_for_merge(x, v, mass, radius, n, status, nbr, count, max_mass, rel_speed, room, partner):
+def pair_for_merge(x, v, mass, radius, n, status, nbr, count, max_mass, rel_speed, room, partner, grade):
     """Greedy, deterministic pairing of mergeable neighbours; returns the number of pairs.
 
     Particles are visited in index order; each takes its nearest still-free mergeable
@@ -549,7 +565,9 @@ def pair_for_merge(x, v, mass, radius, n, status, nbr, count, max_mass, rel_spee
                                                                                                 count, rel_speed):
                 continue
             d2 = (x[i, 0] - x[j, 0]) ** 2 + (x[i, 1] - x[j, 1]) ** 2 + (x[i, 2] - x[j, 2]) ** 2
-            if d2 < best_d2 and (room == math.inf or _merge_overlap(x, mass, radius, nbr, count, i, j) <= room):
+            if d2 < best_d2 and (room == math.inf or _merge_overlap(x, mass, radius, nbr, count, i, j) <= room) and (
+                grade <= 0.0 or _graded(i, j, x, mass, radius, n, nbr, count, grade)
+            ):
                 best_d2 = d2
                 best = j
         if best >= 0:

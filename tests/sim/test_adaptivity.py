@@ -13,6 +13,7 @@ from sim.kernels.adaptivity import (
     may_merge,
     may_split,
     merge_pairs,
+    pair_for_merge,
     split_candidates,
     split_particles,
 )
@@ -70,6 +71,21 @@ def test_merge_conserves_mass_momentum_and_volume():
     np.testing.assert_allclose(s.x[0], com0, rtol=1e-12)
     np.testing.assert_allclose(s.radius[0] ** 3, vol0, rtol=1e-12)
     assert s.level[0] == 2
+
+
+@pytest.mark.parametrize("grade, pairs", [(0.0, 1), (8.0, 1), (4.0, 0)])
+def test_grading_keeps_a_merge_within_grade_times_the_mass_of_every_touching_particle(grade, pairs):
+    """Two mergeable particles of 4 base masses rest on a base particle (not mergeable): merged
+    (8 base masses) they are within grade 8 of it but not within grade 4."""
+    r4, r1 = 0.05 * 4 ** (1 / 3), 0.05
+    x = np.array([[0.0, 0.0, r1 + r4], [2 * r4, 0.0, r1 + r4], [0.0, 0.0, 0.0]])
+    mass, radius = np.array([4.0, 4.0, 1.0]), np.array([r4, r4, r1])
+    status = np.array([MERGEABLE, MERGEABLE, BOUNDARY], dtype=np.int8)
+    nbr = np.array([[1, 2], [0, 2], [0, 1]])
+    partner = np.zeros(3, dtype=np.int64)
+    assert pair_for_merge(x, np.zeros((3, 3)), mass, radius, 3, status, nbr, np.full(3, 2), 16.0, 0.05, np.inf,
+                          partner, grade) == pairs  # fmt: skip
+    assert partner.tolist() == ([1, 0, -1] if pairs else [-1, -1, -1])
 
 
 def test_split_conserves_mass_momentum_energy_and_appends_one_child():
