@@ -133,8 +133,8 @@ class SimParams:
     """If positive, a pair merges only if its merged mass is at most this many times that of every
     particle touching either (0: no limit). 4 keeps merged particles small enough beside finer
     ones that these cannot drop through the gaps between them (full-scale ``compact_box`` /
-    ``piling``, frames 100-300: 23 / 13 particle-frames faster than 0.3 m/s against 106 / 122
-    without, fixed-mode ``piling`` 41) at 13 / 19 % more LR particles."""
+    ``piling``, frames 100-300: 22 / 34 particle-frames faster than 0.3 m/s against 106 / 122
+    without, fixed-mode ``piling`` 41) at 10 / 19 % more LR particles; 8: ``piling`` 28 at 10 %."""
     adaptive_calm_time: float = _f(0.2, 0.0, 100.0)
     """Only particles slower than ``adaptive_merge_speed`` for this long merge [s]: sand that has
     just stopped (a column about to collapse, a heap still settling) is left alone."""

@@ -521,7 +521,7 @@ def _graded(i, j, x, mass, radius, n, nbr, count, grade):
         p = i if side == 0 else j
         for a in range(min(count[p], nbr.shape[1])):
             k = nbr[p, a]
-            if k >= n or mass[k] >= m:
+            if k >= n or k == i or k == j or mass[k] >= m:
                 continue
             d2 = (x[p, 0] - x[k, 0]) ** 2 + (x[p, 1] - x[k, 1]) ** 2 + (x[p, 2] - x[k, 2]) ** 2
             if d2 < (1.1 * (radius[p] + radius[k])) ** 2:
@@ -539,7 +539,9 @@ def pair_for_merge(x, v, mass, radius, n, status, nbr, count, max_mass, rel_spee
     centre of mass) overlaps no other neighbour of the pair by more than ``room`` [m] (``inf``:
     not checked). Both must be calm around: a neighbour closing in on either faster than
     ``rel_speed`` (a grain about to land) would meet the merged sphere elsewhere than the old
-    pair, and the merge would change that collision.
+    pair, and the merge would change that collision. With ``grade`` > 0 the merged mass must
+    also be at most ``grade`` times that of every other particle touching either (within 1.1
+    times the contact distance).
     ``partner`` (>= n,) int64 gets the partner index or -1; the lower index of a pair keeps
     the merged particle.
     """

@@ -126,7 +126,8 @@ def _particle_correction(i, pos, ref, inv_mass, contact_row, contact_count, cont
 
     The contact list (see ``sim.kernels.held.attach_held``) keeps the centres of ``i`` and
     ``contact_row[i, a]`` at least ``contact_rest[i, a]`` apart (r_i + r_j, or a held distance);
-    ``pair_n`` / ``pair_t`` hold, per slot, the normal correction and the friction applied so far this substep.
+    ``pair_n`` / ``pair_t`` hold, per slot, the normal correction and the friction applied so
+    far this substep.
     """
     px = pos[i, 0]
     py = pos[i, 1]
