@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from sim.errors import SimulationError
+from sim.kernels.groups import Grid, Neighbors
 from sim.kernels.neighbors import assign_cells, build_neighbor_lists, counting_sort
 
 
@@ -64,6 +65,14 @@ class NeighborGrid:
         self.origin[:] = lo
         self.dims[:] = dims
         self.n_cells = int(np.prod(dims))
+
+    def cells(self) -> Grid:
+        """The grid as a kernel argument group (views of the current fit and sort)."""
+        return Grid(self.origin, self.inv_h, self.dims, self.start, self.order)
+
+    def neighbors(self) -> Neighbors:
+        """The neighbour lists of the last :meth:`build` as a kernel argument group."""
+        return Neighbors(self.nbr, self.count)
 
     def sort(self, x: np.ndarray, n: int) -> None:
         """Bin the first ``n`` points of ``x`` (capacity, 3) [m] into the grid."""

@@ -11,6 +11,7 @@ import numpy as np
 from sim.adaptivity import Adaptivity
 from sim.bucket import Bucket
 from sim.errors import SimulationError
+from sim.kernels.groups import BucketPose, Colliders
 from sim.kernels.held import attach_held, permute_held
 from sim.kernels.neighbors import permute_particles
 from sim.kernels.pbd import (
@@ -54,6 +55,8 @@ class Simulator:
     Attributes:
         lr: live LR particle views (``x``, ``v``, ``mass``, ``radius``, ``n``).
         state: the full particle state.
+        colliders: the container, obstacles and bucket plates as a kernel argument group.
+        grid: the LR neighbour grid; its lists are valid while :attr:`neighbors_valid`.
         timings_ms: wall time of the last frame per phase [ms] (see :data:`PHASES`).
         controller: optional callable ``f(sim)`` run at the start of every frame (scripted bucket).
         gravity: gravitational acceleration [m/s^2], (3,); ``(0, 0, -params.gravity)`` unless a
@@ -88,6 +91,8 @@ class Simulator:
         self._bucket_boxes = bucket.boxes if bucket is not None else np.zeros((0, 6))
         self._eye = np.eye(3)
         self._zero3 = np.zeros(3)
+        self.colliders = Colliders(self.domain_lo, self.domain_hi, self.obstacles, bucket is not None,
+                                   self._bucket_boxes)  # fmt: skip
         self.max_radius = float(max_radius) if max_radius is not None else params.radius
         if self.max_radius < params.radius:
             raise ValueError(f"max_radius {self.max_radius} is below params.radius {params.radius}")
@@ -203,6 +208,16 @@ class Simulator:
             adaptivity.invalidate()
         return frames
 
+    @property
+    def neighbors_valid(self) -> bool:
+        """The neighbour lists (``grid``) and contact lists hold the current particles."""
+        return not self._grid_dirty
+
+    def bucket_pose(self) -> BucketPose:
+        """The bucket's current body-to-world pose (the identity without a bucket)."""
+        b = self.bucket
+        return BucketPose(self._eye, self._zero3) if b is None else BucketPose(b.rotation, b.position)
+
     def invalidate_neighbors(self) -> None:
         """Force a neighbour-list rebuild at the next substep (after particles were changed)."""
         self._grid_dirty = True
@@ -243,7 +258,8 @@ class Simulator:
         t_pass = 0.0
         if self.adaptivity is not None:
             t0 = time.perf_counter()
-            self.adaptivity.apply()
+            if self.adaptivity.apply():  # it flagged particles to settle into its changes
+                self.settle_pending = True
             t_pass = time.perf_counter() - t0
         t_hr = time.perf_counter()
         if self.hr is not None:

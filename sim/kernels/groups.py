@@ -1,0 +1,123 @@
+"""Named argument groups shared by the kernels (numba passes named tuples of arrays and scalars).
+
+A kernel takes a few of these instead of dozens of positional arguments; the groups are built
+by the orchestrating classes (:class:`~sim.Simulator`, ``Adaptivity``, ``HRParticles``), never
+by position in tests. Rows index LR particles; ``n`` live rows come first.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+
+
+class Colliders(NamedTuple):
+    """What particles and grains are kept out of: the container, static obstacles, the bucket plates.
+
+    The floor is ``z = lo[2]``, the walls the planes ``x = lo/hi[0]`` and ``y = lo/hi[1]``; there
+    is no ceiling.
+    """
+
+    lo: np.ndarray
+    """Container corner [m], (3,)."""
+    hi: np.ndarray
+    """Opposite container corner [m], (3,)."""
+    obstacles: np.ndarray
+    """Static axis-aligned boxes, centre and half extents [m], (B, 6)."""
+    has_bucket: bool
+    """Whether there is a bucket (``bucket_boxes`` is then (P >= 1, 6))."""
+    bucket_boxes: np.ndarray
+    """Bucket plates in the body frame, centre and half extents [m], (P, 6)."""
+
+
+class BucketPose(NamedTuple):
+    """A rigid pose or motion of the bucket: ``y -> rot @ y + trans``."""
+
+    rot: np.ndarray
+    """Rotation, (3, 3)."""
+    trans: np.ndarray
+    """Translation [m], (3,)."""
+
+
+class Friction(NamedTuple):
+    """Coulomb friction coefficients (dimensionless) per kind of contact, and the Jacobi relaxation."""
+
+    mu_s: float
+    """Particle-particle static."""
+    mu_k: float
+    """Particle-particle kinetic."""
+    wall_mu_s: float
+    """Against the floor, walls and obstacles, static."""
+    wall_mu_k: float
+    """Against the floor, walls and obstacles, kinetic."""
+    bucket_mu_s: float
+    """Against the bucket, static."""
+    bucket_mu_k: float
+    """Against the bucket, kinetic."""
+    omega: float
+    """Over-relaxation factor of the averaged particle correction."""
+
+
+class Contacts(NamedTuple):
+    """The solver's particle contact lists (``sim.kernels.held.attach_held``) and their accumulators."""
+
+    row: np.ndarray
+    """Partner rows, (>= n, L) int32."""
+    count: np.ndarray
+    """Contacts per particle, (>= n,) int64."""
+    rest: np.ndarray
+    """Rest distances: r_i + r_j or a held distance [m], (>= n, L)."""
+    normal: np.ndarray
+    """Normal correction of each contact so far this substep [m], (>= n, L)."""
+    tangent: np.ndarray
+    """Friction applied by each contact so far this substep [m], (>= n, L)."""
+
+
+class WallContacts(NamedTuple):
+    """Per particle contacts with the colliders: held distances and per-slot accumulators.
+
+    Slots 0-3 are the walls x-, x+, y-, y+, 4 the floor, 5 the obstacles, 6 the bucket.
+    """
+
+    held: np.ndarray
+    """Held distance to colliders 0-5 [m], (>= n, 6); at most the radius means none."""
+    normal: np.ndarray
+    """Normal correction per slot this substep [m], (>= n, 7)."""
+    tangent: np.ndarray
+    """Friction per slot this substep [m], (>= n, 7)."""
+
+
+class Held(NamedTuple):
+    """Held particle contacts (``sim.kernels.held``): per particle up to ``HELD_SLOTS`` entries."""
+
+    count: np.ndarray
+    """Entries per particle, (>= n,) int64."""
+    row: np.ndarray
+    """Partner rows, (>= n, HELD_SLOTS) int64."""
+    dist: np.ndarray
+    """Rest distances [m], (>= n, HELD_SLOTS)."""
+
+
+class Grid(NamedTuple):
+    """A sorted uniform grid (``sim.neighbors.NeighborGrid``): cell ``c`` holds ``order[start[c]:start[c+1]]``."""
+
+    origin: np.ndarray
+    """Corner of cell (0, 0, 0) [m], (3,)."""
+    inv_h: float
+    """1 / cell edge [1/m]."""
+    dims: np.ndarray
+    """Cells per axis, (3,) int64."""
+    start: np.ndarray
+    """First sorted slot per cell, (n_cells + 1,) int64."""
+    order: np.ndarray
+    """Point indices sorted by cell, (>= n,) int64."""
+
+
+class Neighbors(NamedTuple):
+    """Fixed-capacity neighbour lists (``sim.kernels.neighbors.build_neighbor_lists``)."""
+
+    nbr: np.ndarray
+    """Neighbour rows, (>= n, K) int32; the first ``min(count, K)`` are valid."""
+    count: np.ndarray
+    """Neighbours per particle, (>= n,) int64."""
