@@ -228,7 +228,7 @@ class Adaptivity:
                                    st.cooldown, st.r_frame, st.calm, st.surface), st.flags, st.level, *held,
                                    st.held_wall, n, self.removed, self.n_merges)  # fmt: skip
         self._changed = bool(self.n_merges or self.n_splits)
-        if not s._grid_dirty:  # the holds changed under valid lists (a rebuild attaches them itself)
+        if s.neighbors_valid:  # the holds changed under valid lists (a rebuild attaches them itself)
             s.attach_held()
 
     def invalidate(self) -> None:

@@ -48,7 +48,6 @@ def run(scene: str, frames: int, *, scale: float = 1.0, seed: int = 0) -> dict:
     """
     sim = scenes.build(scene, seed=seed, scale=scale, hr_per_lr=0, adaptive=True)
     adaptivity = sim.adaptivity
-    dt = sim.params.dt
     floor_per_particle = 0.5 * sim.params.base_mass * FLOOR_SPEED**2
     n_start = sim.state.n
     rows = []
@@ -61,19 +60,19 @@ def run(scene: str, frames: int, *, scale: float = 1.0, seed: int = 0) -> dict:
         adaptivity.apply()  # ... which runs here, by hand
         after = sim.kinetic_energy()
         changed = adaptivity.n_merges + adaptivity.n_splits
-        rebuild = sim._grid_dirty  # the pass made the next substep rebuild the neighbour lists
-        sim._substep(dt)
+        rebuild = not sim.neighbors_valid  # the pass made the next substep rebuild the neighbour lists
+        sim.substep()
         with_pass = sim.kinetic_energy()
         for _ in range(sim.params.substeps - 1):
-            sim._substep(dt)
+            sim.substep()
         with_frame = sim.kinetic_energy()
         sim.restore(snap)
         if rebuild:  # so does the run without it: the comparison measures the changes, not the rebuild
             sim.invalidate_neighbors()
-        sim._substep(dt)
+        sim.substep()
         without = sim.kinetic_energy()
         for _ in range(sim.params.substeps - 1):
-            sim._substep(dt)
+            sim.substep()
         without_frame = sim.kinetic_energy()
         sim.restore(snap)
         adaptivity.apply()

@@ -12,22 +12,11 @@ from sim.adaptivity import Adaptivity
 from sim.bucket import Bucket
 from sim.errors import SimulationError
 from sim.kernels.groups import BucketPose, Colliders
-from sim.kernels.held import attach_held, permute_held
-from sim.kernels.neighbors import permute_particles
-from sim.kernels.pbd import (
-    all_finite,
-    bounding_box,
-    jacobi_pass,
-    max_displacement,
-    predict,
-    project_colliders,
-    solve_iterations,
-    update_velocities,
-)
+from sim.kernels.pbd import all_finite
 from sim.kernels.upsample import sphere_cap_heights
-from sim.neighbors import NeighborGrid
 from sim.params import SimParams
-from sim.state import FLAG_MOVED, FLAG_SETTLE, HELD_SLOTS, LRView, ParticleState
+from sim.solver import Solver
+from sim.state import FLAG_MOVED, FLAG_SETTLE, LRView, ParticleState
 from sim.upsample import HRParticles, _check_map_args
 
 #: Phase names of :attr:`Simulator.timings_ms`: the paper's Table 1 (LR update, HR update,
@@ -96,32 +85,9 @@ class Simulator:
         self.max_radius = float(max_radius) if max_radius is not None else params.radius
         if self.max_radius < params.radius:
             raise ValueError(f"max_radius {self.max_radius} is below params.radius {params.radius}")
-        self.margin = params.neighbor_margin * params.radius
-        # cells of half the reach of two base particles (each particle scans the cells within its
-        # own radius plus the largest one plus the margin), fitted to the particles' bounding box
-        # at every build
-        reach = 2.0 * self.max_radius + self.margin
-        self.grid = NeighborGrid(self.domain_lo - reach, self.domain_hi + reach, params.radius + self.margin / 2,
-                                 capacity, params.max_neighbors)  # fmt: skip
-        width = params.max_neighbors + HELD_SLOTS  # the solver's contact lists (see attach_held)
-        self._contact_row = np.zeros((capacity, width), dtype=np.int32)
-        self._contact_count = np.zeros(capacity, dtype=np.int64)
-        self._contact_rest = np.zeros((capacity, width))
-        self._pair_n = np.zeros((capacity, width))
-        self._pair_t = np.zeros((capacity, width))
-        self._held_count_tmp = np.zeros(capacity, dtype=np.int64)
-        self._held_row_tmp = np.zeros((capacity, HELD_SLOTS), dtype=np.int64)
-        self._held_dist_tmp = np.zeros((capacity, HELD_SLOTS))
-        self._wall_n = np.zeros((capacity, 7))
-        self._wall_t = np.zeros((capacity, 7))
-        self._x_build = np.zeros((capacity, 3))
-        self._v_start = np.zeros((capacity, 3))  # velocities at the start of a substep
+        self.solver = Solver(params, self.state, self.colliders, self.max_radius)
+        self.grid = self.solver.grid
         self.settle_pending = False  # some particle carries FLAG_SETTLE
-        self._tmp1 = np.zeros(capacity)
-        self._box_lo = np.zeros(3)
-        self._box_hi = np.zeros(3)
-        self._grid_dirty = True
-        self.n_neighbor_builds = 0
         self.rng = np.random.default_rng(seed)
         self.gravity = np.array([0.0, 0.0, -params.gravity])
         self.controller: Callable[[Simulator], None] | None = None
@@ -211,7 +177,7 @@ class Simulator:
     @property
     def neighbors_valid(self) -> bool:
         """The neighbour lists (``grid``) and contact lists hold the current particles."""
-        return not self._grid_dirty
+        return self.solver.neighbors_valid
 
     def bucket_pose(self) -> BucketPose:
         """The bucket's current body-to-world pose (the identity without a bucket)."""
@@ -220,7 +186,7 @@ class Simulator:
 
     def invalidate_neighbors(self) -> None:
         """Force a neighbour-list rebuild at the next substep (after particles were changed)."""
-        self._grid_dirty = True
+        self.solver.invalidate()
 
     # ------------------------------------------------------------------ stepping
     def step(self, frames: int = 1) -> None:
@@ -247,7 +213,7 @@ class Simulator:
         s.x_frame[: s.n] = s.x[: s.n]
         s.r_frame[: s.n] = s.radius[: s.n]
         for _ in range(p.substeps):
-            t_ns += self._substep(dt)
+            t_ns += self.solver.substep(dt, self.gravity, self.bucket, self.settle_pending)
         if self.settle_pending:  # the particles around the last pass's changes have settled
             np.bitwise_and(s.flags[: s.n], ~FLAG_SETTLE, out=s.flags[: s.n])
             self.settle_pending = False
@@ -275,86 +241,24 @@ class Simulator:
         self.timings_ms["lr_update"] = total - t_ns * 1e3 - self.timings_ms["hr_update"]
         self.timings_ms["total"] = total
 
-    def _substep(self, dt: float) -> float:
-        """One PBD substep; returns the seconds spent in the neighbour search."""
-        p, s, n = self.params, self.state, self.state.n
-        bucket = self.bucket
-        has_bucket = bucket is not None
-        if has_bucket:
-            bucket.begin_substep(dt)
-            rot0, tr0, rot1, tr1 = bucket.rot0, bucket.trans0, bucket.rot1, bucket.trans1
-            mrot, mtr = bucket.motion_rot, bucket.motion_trans
-        else:
-            rot0 = rot1 = mrot = self._eye
-            tr0 = tr1 = mtr = self._zero3
-        settle = self.settle_pending
-        if settle:
-            np.copyto(self._v_start[:n], s.v[:n])
-        predict(s.x, s.v, s.v_held, n, dt, self.gravity, p.damping, s.x_prev, s.x_pred)
-        t0 = time.perf_counter()
-        # Verlet skin: the lists hold every pair closer than r_i + r_j + margin at build time, so
-        # they stay complete until some particle has moved half the margin since then.
-        if self._grid_dirty or max_displacement(s.x_pred, self._x_build, n) > 0.45 * self.margin:
-            self._rebuild_neighbors(s.x_pred)
-        t_ns = time.perf_counter() - t0
-        common = (s.radius, s.inv_mass, self._contact_row, self._contact_count, self._contact_rest)
-        colliders = (self.domain_lo, self.domain_hi, p.boundary_friction_static, p.boundary_friction_kinetic,
-                     self.obstacles, s.held_wall, has_bucket, self._bucket_boxes)  # fmt: skip
-        acc = (self._pair_n, self._pair_t)
-        wall_acc = (self._wall_n, self._wall_t)
-        # pre-stabilization: contacts evaluated at the start positions; both start and predicted
-        # positions move, so overlaps vanish without velocity
-        for _ in range(p.stabilization_iterations):
-            jacobi_pass(s.x_prev, s.x_prev, n, *common, False, 0.0, 0.0, 1.0, False, *acc, *colliders, rot0, tr0,
-                        self._eye, self._zero3, 0.0, 0.0, *wall_acc, True, s.x_pred, s.correction)  # fmt: skip
-            s.x_prev, s.correction = s.correction, s.x_prev
-        solve_iterations(p.iterations, s.x_pred, s.x_prev, n, *common, True, p.friction_static, p.friction_kinetic,
-                         p.relaxation, *acc, *colliders, rot1, tr1, mrot, mtr, p.bucket_friction_static,
-                         p.bucket_friction_kinetic, *wall_acc, s.correction)  # fmt: skip
-        update_velocities(s.x_pred, s.x_prev, n, dt, p.max_speed, p.sleep_speed, self._wall_n[:, 6], s.v,
-                          s.v_held, s.x, s.flags, FLAG_MOVED, FLAG_SETTLE if settle else np.int32(0), self._v_start,
-                          s.radius, self.domain_lo, self.domain_hi, self.obstacles, s.held_wall, has_bucket,
-                          self._bucket_boxes, rot1, tr1, *wall_acc)  # fmt: skip
-        if has_bucket:
-            bucket.end_substep()
-        return t_ns
+    def substep(self) -> float:
+        """One substep of ``params.dt`` outside a frame; returns the seconds spent in the neighbour search.
 
-    def _rebuild_neighbors(self, positions: np.ndarray) -> None:
-        """Sort the particles by cell (reordering every array) and rebuild the lists at ``positions``."""
-        s, n = self.state, self.state.n
-        # keep particles sorted by cell: neighbours then sit close together in memory
-        if n:
-            bounding_box(positions, n, self._box_lo, self._box_hi)
-            self.grid.refit(self._box_lo, self._box_hi + 1e-9)
-        self.grid.sort(positions, n)
-        permute_particles(self.grid.order, n, s.correction, self._tmp1, s.x, s.x_prev, s.x_pred, s.v,
-                          s.v_held, s.mass, s.inv_mass, s.radius, s.flags, s.level, s.cooldown, s.x_frame,
-                          s.r_frame, s.calm, s.surface, self._v_start)  # fmt: skip
-        permute_held(self.grid.order, n, self._tmp1, s.held_count, s.held_row, s.held_dist, s.held_wall,
-                     self._held_count_tmp,
-                     self._held_row_tmp, self._held_dist_tmp)  # fmt: skip
-        self.grid.build(positions, s.radius, n, self.margin, sorted_=True)
-        self.attach_held()
-        self._x_build[:n] = positions[:n]
-        self._grid_dirty = False
-        self.n_neighbor_builds += 1
+        No frame bookkeeping runs (controller, clock, grains, adaptivity): for diagnostics such as
+        :mod:`sim.energy`.
+        """
+        return self.solver.substep(self.params.dt, self.gravity, self.bucket, self.settle_pending)
 
     def attach_held(self) -> None:
-        """Make the solver's contact lists: the neighbour lists and the current held contacts.
+        """Make the solver's contact lists from the neighbour lists and the current held contacts.
 
-        Run after a list build and after every change of the holds (an adaptivity pass).
+        Run after every change of the holds while :attr:`neighbors_valid` (an adaptivity pass).
         """
-        s = self.state
-        attach_held(s.n, s.radius, self.grid.nbr, self.grid.count, s.held_count, s.held_row, s.held_dist,
-                    self._contact_row, self._contact_count, self._contact_rest)  # fmt: skip
+        self.solver.attach_held()
 
     def project_positions(self) -> None:
         """Push the particle positions out of the colliders (positions only, velocities kept)."""
-        s, b = self.state, self.bucket
-        has_bucket = b is not None
-        project_colliders(s.x, s.n, s.radius, self.domain_lo, self.domain_hi, self.obstacles, s.held_wall, has_bucket,
-                          self._bucket_boxes, b.rotation if has_bucket else self._eye,
-                          b.position if has_bucket else self._zero3, self._wall_n, self._wall_t)  # fmt: skip
+        self.solver.project_positions(self.bucket_pose())
 
     # ------------------------------------------------------------------ diagnostics
     def kinetic_energy(self) -> float:
@@ -424,8 +328,8 @@ class Simulator:
         """Plain-array copy of the full dynamic state (particles, grains, bucket, clock, generator)."""
         snap = {f"lr_{k}": v for k, v in self.state.snapshot().items()}
         # where the neighbour lists were built: restoring them makes the continuation bit-identical
-        snap["neighbors_x"] = self._x_build[: self.state.n].copy()
-        snap["neighbors_valid"] = np.array(not self._grid_dirty)
+        snap["neighbors_x"] = self.solver.build_positions()
+        snap["neighbors_valid"] = np.array(self.neighbors_valid)
         if self.hr is not None:
             snap.update(self.hr.snapshot())
         snap["time"] = np.array(self.time)
@@ -468,11 +372,7 @@ class Simulator:
         self.invalidate_neighbors()
         n = self.state.n
         if bool(np.asarray(snap.get("neighbors_valid", False))) and xb.shape == (n, 3) and np.all(np.isfinite(xb)):
-            self._x_build[:n] = xb
-            self.grid.refit(xb.min(axis=0), xb.max(axis=0) + 1e-9)
-            self.grid.build(self._x_build, self.state.radius, n, self.margin)
-            self.attach_held()
-            self._grid_dirty = False
+            self.solver.restore_lists(xb)
         if self.bucket is not None:
             self.bucket.set_pose(b[:3], float(b[3]))
             self.bucket.set_velocity(b[4:7], float(b[7]))

@@ -10,16 +10,27 @@ results bit-identical against a commit checked out in ``/tmp/base``::
 It uses only the public API (``sim.scenes.build``, ``Simulator.snapshot``, ``gymnasium.make``,
 ``get_state``), so it runs on any tree that has it. Each case digests the full snapshot
 (SHA-256 of every array's bytes in key order) after a number of frames or env steps.
+
+The kernels are compiled afresh into a private numba cache directory (unless ``--cached``), so
+two runs compare the same kind of machine code whatever other processes left in the cache.
 """
 
 from __future__ import annotations
 
 import argparse
+import atexit
 import hashlib
 import json
+import os
+import shutil
 import sys
+import tempfile
 
-import numpy as np
+if "--cached" not in sys.argv:  # before numba is imported
+    os.environ["NUMBA_CACHE_DIR"] = tempfile.mkdtemp(prefix="fingerprint-numba-")
+    atexit.register(shutil.rmtree, os.environ["NUMBA_CACHE_DIR"], ignore_errors=True)
+
+import numpy as np  # noqa: E402
 
 #: (name, scene, frames, SimParams overrides): every scene in fixed and adaptive mode with grains.
 SCENE_CASES = (
@@ -87,6 +98,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--steps", type=int, default=60, help="env steps per episode")
     ap.add_argument("--out", help="write the JSON here")
     ap.add_argument("--compare", nargs=2, metavar=("A", "B"), help="compare two JSON files")
+    ap.add_argument("--cached", action="store_true", help="use the project's numba cache (faster)")
     args = ap.parse_args(argv)
     if args.compare:
         a, b = (json.load(open(p)) for p in args.compare)

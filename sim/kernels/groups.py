@@ -3,6 +3,12 @@
 A kernel takes a few of these instead of dozens of positional arguments; the groups are built
 by the orchestrating classes (:class:`~sim.Simulator`, ``Adaptivity``, ``HRParticles``), never
 by position in tests. Rows index LR particles; ``n`` live rows come first.
+
+In a ``prange`` kernel, take an array that the loop writes out of its group once (``acc =
+group.field`` before the loop, or in one helper that passes it on) and use that one name for
+every read and write: numba hoists each ``group.field`` out of the loop and hands the parallel
+body every hoisted copy as a separate, non-aliasing argument, so a write through one copy and a
+read through another of the same array may be reordered (seen: wrong friction sums).
 """
 
 from __future__ import annotations

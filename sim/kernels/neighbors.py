@@ -134,28 +134,18 @@ def _gather1(arr, order, n, tmp1):
 
 
 @njit()
-def permute_particles(order, n, tmp3, tmp1, x, x_prev, x_pred, v, v_held, mass, inv_mass, radius, flags, level,
-                      cooldown, x_frame, r_frame, calm, surface, v_start):  # fmt: skip
+def permute_particles(order, n, rows3, rows1, flags, level, tmp3, tmp1):
     """Reorder the first ``n`` rows of every particle array so that row p takes row ``order[p]``.
 
     Used to keep particles sorted by grid cell, so neighbours sit close together in memory.
-    ``tmp3`` (>= n, 3) and ``tmp1`` (>= n,) float64 are scratch; the integer fields pass through
-    ``tmp1`` exactly (int32 and int8 values are exact in float64).
+    ``rows3`` is a tuple of (>= n, 3) float64 arrays, ``rows1`` of (>= n,) float64 arrays;
+    ``flags`` (int32) and ``level`` (int8) pass through ``tmp1`` exactly (their values are exact
+    in float64). ``tmp3`` (>= n, 3) and ``tmp1`` (>= n,) float64 are scratch.
     """
-    gather_rows(x, order, n, tmp3)
-    gather_rows(x_prev, order, n, tmp3)
-    gather_rows(x_pred, order, n, tmp3)
-    gather_rows(v, order, n, tmp3)
-    gather_rows(v_held, order, n, tmp3)
-    _gather1(mass, order, n, tmp1)
-    _gather1(inv_mass, order, n, tmp1)
-    _gather1(radius, order, n, tmp1)
-    _gather1(cooldown, order, n, tmp1)
-    gather_rows(x_frame, order, n, tmp3)
-    _gather1(r_frame, order, n, tmp1)
-    _gather1(calm, order, n, tmp1)
-    _gather1(surface, order, n, tmp1)
-    gather_rows(v_start, order, n, tmp3)
+    for arr in rows3:
+        gather_rows(arr, order, n, tmp3)
+    for arr1 in rows1:
+        _gather1(arr1, order, n, tmp1)
     for p in range(n):
         tmp1[p] = flags[order[p]]
     for p in range(n):

@@ -7,11 +7,13 @@ over the whole substep (from the start-of-substep positions), bounded by mu time
 """
 
 import math
+from typing import NamedTuple
 
 from numba import prange
 
 from sim._jit import njit, pnjit
 from sim.kernels.geometry import boxes_sdf, rigid_sdf
+from sim.kernels.groups import Friction
 
 
 @pnjit()
@@ -64,20 +66,21 @@ def _friction(sx, sy, sz, nx, ny, nz, normal_sum, friction_sum, mu_s, mu_k):
 
 
 @njit(inline="always")
-def _contact(i, j, rest, px, py, pz, pos, ref, six, siy, siz, wi, inv_mass, friction, mu_s, mu_k, reset, acc_n,
-             acc_t, slot):  # fmt: skip
-    """One particle contact of ``i`` with ``j`` at rest distance ``rest`` [m].
+def _contact(i, a, p, slip, wi, pos, ref, inv_mass, contacts, acc_n, acc_t, friction, mu_s, mu_k, reset):
+    """Slot ``a`` of particle ``i``'s contact list, for ``i`` at ``p`` = (px, py, pz) [m].
 
-    ``acc_n[i, slot]`` / ``acc_t[i, slot]`` accumulate the contact's normal correction and
-    friction over the substep (reset with ``reset``). Returns (active, cx, cy, cz): the
-    correction before averaging.
+    ``slip`` is i's displacement since ``ref`` [m]. The slot's accumulators in ``contacts``
+    collect its normal correction and friction over the substep (restarted with ``reset``).
+    Returns (active, cx, cy, cz): the correction before averaging.
     """
+    j = contacts.row[i, a]
+    rest = contacts.rest[i, a]
     if reset:
-        acc_n[i, slot] = 0.0
-        acc_t[i, slot] = 0.0
-    dx = px - pos[j, 0]
-    dy = py - pos[j, 1]
-    dz = pz - pos[j, 2]
+        acc_n[i, a] = 0.0
+        acc_t[i, a] = 0.0
+    dx = p[0] - pos[j, 0]
+    dy = p[1] - pos[j, 1]
+    dz = p[2] - pos[j, 2]
     d2 = dx * dx + dy * dy + dz * dz
     if d2 >= rest * rest:
         return False, 0.0, 0.0, 0.0
@@ -97,14 +100,14 @@ def _contact(i, j, rest, px, py, pz, pos, ref, six, siy, siz, wi, inv_mass, fric
     cy = share * depth * ny
     cz = share * depth * nz
     if friction:
-        acc_n[i, slot] += depth
+        acc_n[i, a] += depth
         fx, fy, fz, applied = _friction(
-            six - (pos[j, 0] - ref[j, 0]),
-            siy - (pos[j, 1] - ref[j, 1]),
-            siz - (pos[j, 2] - ref[j, 2]),
-            nx, ny, nz, acc_n[i, slot], acc_t[i, slot], mu_s, mu_k,
+            slip[0] - (pos[j, 0] - ref[j, 0]),
+            slip[1] - (pos[j, 1] - ref[j, 1]),
+            slip[2] - (pos[j, 2] - ref[j, 2]),
+            nx, ny, nz, acc_n[i, a], acc_t[i, a], mu_s, mu_k,
         )  # fmt: skip
-        acc_t[i, slot] += applied
+        acc_t[i, a] += applied
         cx += share * fx
         cy += share * fy
         cz += share * fz
@@ -112,48 +115,42 @@ def _contact(i, j, rest, px, py, pz, pos, ref, six, siy, siz, wi, inv_mass, fric
 
 
 @njit(inline="always")
-def _particle_correction(i, pos, ref, inv_mass, contact_row, contact_count, contact_rest, friction, mu_s, mu_k, omega,
-                         first, pair_n, pair_t):  # fmt: skip
+def _particle_correction(i, pos, ref, inv_mass, contacts, friction, mu, first):
     """Averaged, relaxed correction of particle ``i`` from its particle contacts (Jacobi).
 
-    Constraints are evaluated at ``pos``; friction slips are measured from ``ref``. A contact
-    counts once in the average, normal and friction together, and it keeps counting for the rest
-    of the substep once it has acted (its accumulated normal correction is positive): a particle
-    wedged between two contacts that take turns being active would otherwise move by the whole
-    relaxed correction of each in turn and, with ``omega`` > 1, swing between them, ending an
-    even number of iterations where it started (measured: a base particle wedged between two
-    resting merged ones fell asleep 17 mm inside one and later left it at 8.6 m/s).
-
-    The contact list (see ``sim.kernels.held.attach_held``) keeps the centres of ``i`` and
-    ``contact_row[i, a]`` at least ``contact_rest[i, a]`` apart (r_i + r_j, or a held distance);
-    ``pair_n`` / ``pair_t`` hold, per slot, the normal correction and the friction applied so
-    far this substep.
+    Constraints are evaluated at ``pos``; friction slips are measured from ``ref``. The contact
+    list (``sim.kernels.held.attach_held``) keeps the centres of ``i`` and ``contacts.row[i, a]``
+    at least ``contacts.rest[i, a]`` apart. A contact counts once in the average, normal and
+    friction together, and keeps counting for the rest of the substep once it has acted (its
+    accumulated normal correction is positive): otherwise a particle wedged between two contacts
+    that take turns being active gets each one's whole relaxed correction in turn and, with
+    ``mu.omega`` > 1, swings between them.
     """
     px = pos[i, 0]
     py = pos[i, 1]
     pz = pos[i, 2]
     wi = inv_mass[i]
-    six = px - ref[i, 0]
-    siy = py - ref[i, 1]
-    siz = pz - ref[i, 2]
+    slip = (px - ref[i, 0], py - ref[i, 1], pz - ref[i, 2])
     cx = 0.0
     cy = 0.0
     cz = 0.0
     nc = 0
     reset = friction and first  # the accumulators start afresh every substep
-    for a in range(contact_count[i]):
-        active, dx, dy, dz = _contact(i, contact_row[i, a], contact_rest[i, a], px, py, pz, pos, ref, six, siy, siz, wi,
-                                      inv_mass, friction, mu_s, mu_k, reset, pair_n, pair_t, a)  # fmt: skip
+    acc_n = contacts.normal
+    acc_t = contacts.tangent
+    for a in range(contacts.count[i]):
+        active, dx, dy, dz = _contact(i, a, (px, py, pz), slip, wi, pos, ref, inv_mass, contacts, acc_n, acc_t,
+                                      friction, mu.mu_s, mu.mu_k, reset)  # fmt: skip
         if active:
             cx += dx
             cy += dy
             cz += dz
             nc += 1
-        elif friction and pair_n[i, a] > 0.0:  # active earlier in the substep: still shares the average
+        elif friction and acc_n[i, a] > 0.0:  # active earlier in the substep: still shares the average
             nc += 1
     if nc == 0:
         return 0.0, 0.0, 0.0
-    s = omega / nc
+    s = mu.omega / nc
     return s * cx, s * cy, s * cz
 
 
@@ -187,66 +184,68 @@ def bucket_sphere(boxes, rot, trans):
 
 
 @njit(inline="always")
-def _collide_point(i, px, py, pz, ri, ref, friction, first,
-                   lo, hi, wall_mu_s, wall_mu_k, obstacles, held_wall,
-                   has_bucket, bucket_boxes, b_rot, b_trans, b_ball, m_rot, m_trans, bucket_mu_s, bucket_mu_k,
-                   wall_n, wall_t):  # fmt: skip
-    """Resolve particle ``i`` at (px, py, pz) against the bucket, the obstacles, floor and walls.
+def _collider_phi(slot, i, px, py, pz, ri, walls, col, pose, ball):
+    """Distance and outward normal (phi, nx, ny, nz) of collider ``slot`` at the point; phi = inf: not near.
+
+    Slots: 0-4 walls x-, x+, y-, y+ and floor; 5 obstacles; 6 bucket (``ball`` its broad phase).
+    """
+    if slot == 6:
+        if not col.has_bucket:
+            return math.inf, 0.0, 0.0, 0.0
+        bx = px - ball[0]
+        by = py - ball[1]
+        bz = pz - ball[2]
+        if bx * bx + by * by + bz * bz >= (ball[3] + ri) ** 2:  # clear of the bucket's ball
+            return math.inf, 0.0, 0.0, 0.0
+        return rigid_sdf(px, py, pz, col.bucket_boxes, pose.rot, pose.trans, ri)
+    if slot == 5:
+        if col.obstacles.shape[0] == 0:
+            return math.inf, 0.0, 0.0, 0.0
+        return boxes_sdf(px, py, pz, col.obstacles, max(ri, walls.held[i, 5]))
+    axis = slot // 2
+    q = px if axis == 0 else (py if axis == 1 else pz)
+    if slot % 2 == 0:
+        phi = q - col.lo[axis]
+        sign = 1.0
+    else:
+        phi = col.hi[axis] - q
+        sign = -1.0
+    return phi, (sign if axis == 0 else 0.0), (sign if axis == 1 else 0.0), (sign if axis == 2 else 0.0)
+
+
+@njit(inline="always")
+def _collide_point(i, p, ri, ref, friction, first, walls, col, pose, ball, motion, mu):
+    """Resolve particle ``i`` at ``p`` = (px, py, pz) against the bucket, the obstacles, floor and walls.
 
     Colliders are immovable, so each contact is applied in full (not averaged with the particle
     contacts), in sequence; the container comes last and so always wins. With ``friction`` the
-    slip is measured from ``ref[i]`` (relative to the bucket's motion for the bucket) and
-    ``wall_n`` / ``wall_t`` accumulate per collider slot (0-4 walls x-, x+, y-, y+ and floor;
-    5 obstacles; 6 bucket). ``held_wall[i, slot]`` (slots 0-5) is a held contact distance
+    slip is measured from ``ref[i]`` (relative to the bucket's ``motion`` over the substep for the
+    bucket) and ``walls`` accumulates per collider slot (0-4 walls x-, x+, y-, y+ and floor;
+    5 obstacles; 6 bucket). ``walls.held[i, slot]`` (slots 0-5) is a held contact distance
     (``sim.kernels.held``): where it exceeds the radius the particle keeps that far from the
     collider. Returns the new position.
     """
+    px, py, pz = p
+    wall_n = walls.normal
+    wall_t = walls.tangent
     if friction and first:
         for a in range(7):
             wall_n[i, a] = 0.0
             wall_t[i, a] = 0.0
     reach = ri
     for slot in range(6):
-        reach = max(reach, held_wall[i, slot])
+        reach = max(reach, walls.held[i, slot])
+    lo = col.lo
+    hi = col.hi
     # fast exit: clear of the floor and walls, and no obstacle or bucket to test
     if (
-        not has_bucket and obstacles.shape[0] == 0 and pz - lo[2] >= reach
+        not col.has_bucket and col.obstacles.shape[0] == 0 and pz - lo[2] >= reach
         and px - lo[0] >= reach and hi[0] - px >= reach and py - lo[1] >= reach and hi[1] - py >= reach
     ):  # fmt: skip
         return px, py, pz
     for slot in range(6, -1, -1):
-        if slot == 6:
-            if not has_bucket:
-                continue
-            bx = px - b_ball[0]
-            by = py - b_ball[1]
-            bz = pz - b_ball[2]
-            if bx * bx + by * by + bz * bz >= (b_ball[3] + ri) ** 2:  # clear of the bucket's ball
-                continue
-            phi, nx, ny, nz = rigid_sdf(px, py, pz, bucket_boxes, b_rot, b_trans, ri)
-            mu_s = bucket_mu_s
-            mu_k = bucket_mu_k
-        elif slot == 5:
-            if obstacles.shape[0] == 0:
-                continue
-            phi, nx, ny, nz = boxes_sdf(px, py, pz, obstacles, max(ri, held_wall[i, 5]))
-            mu_s = wall_mu_s
-            mu_k = wall_mu_k
-        else:
-            axis = slot // 2
-            q = px if axis == 0 else (py if axis == 1 else pz)
-            if slot % 2 == 0:
-                phi = q - lo[axis]
-                sign = 1.0
-            else:
-                phi = hi[axis] - q
-                sign = -1.0
-            nx = sign if axis == 0 else 0.0
-            ny = sign if axis == 1 else 0.0
-            nz = sign if axis == 2 else 0.0
-            mu_s = wall_mu_s
-            mu_k = wall_mu_k
-        rest = ri if slot == 6 else max(ri, held_wall[i, slot])
+        phi, nx, ny, nz = _collider_phi(slot, i, px, py, pz, ri, walls, col, pose, ball)
+        rest = ri if slot == 6 else max(ri, walls.held[i, slot])
         if phi >= rest:
             continue
         depth = rest - phi
@@ -258,12 +257,19 @@ def _collide_point(i, px, py, pz, ri, ref, friction, first,
             sy = py - ref[i, 1]
             sz = pz - ref[i, 2]
             if slot == 6:  # slip relative to the bucket's own motion at the start position
+                m_rot = motion.rot
+                m_trans = motion.trans
                 rx = ref[i, 0]
                 ry = ref[i, 1]
                 rz = ref[i, 2]
                 sx -= m_rot[0, 0] * rx + m_rot[0, 1] * ry + m_rot[0, 2] * rz + m_trans[0] - rx
                 sy -= m_rot[1, 0] * rx + m_rot[1, 1] * ry + m_rot[1, 2] * rz + m_trans[1] - ry
                 sz -= m_rot[2, 0] * rx + m_rot[2, 1] * ry + m_rot[2, 2] * rz + m_trans[2] - rz
+                mu_s = mu.bucket_mu_s
+                mu_k = mu.bucket_mu_k
+            else:
+                mu_s = mu.wall_mu_s
+                mu_k = mu.wall_mu_k
             wall_n[i, slot] += depth
             fx, fy, fz, applied = _friction(sx, sy, sz, nx, ny, nz, wall_n[i, slot], wall_t[i, slot], mu_s, mu_k)
             wall_t[i, slot] += applied
@@ -277,11 +283,8 @@ def _collide_point(i, px, py, pz, ri, ref, friction, first,
 
 
 @pnjit()
-def jacobi_pass(src, ref, n, radius, inv_mass, contact_row, contact_count, contact_rest,
-                friction, mu_s, mu_k, omega, first, pair_n, pair_t, lo, hi, wall_mu_s, wall_mu_k,
-                obstacles, held_wall,
-                has_bucket, bucket_boxes, b_rot, b_trans, m_rot, m_trans, bucket_mu_s, bucket_mu_k,
-                wall_n, wall_t, stabilize, shifted, dst):  # fmt: skip
+def jacobi_pass(src, ref, dst, n, radius, inv_mass, contacts, walls, col, pose, motion, mu, first, stabilize,
+                shifted):  # fmt: skip
     """One Jacobi iteration: particle contacts (averaged), then colliders (in full), ``src -> dst``.
 
     Gather form: particle ``i`` reads ``src`` of its neighbours and writes only ``dst[i]`` (and
@@ -290,35 +293,24 @@ def jacobi_pass(src, ref, n, radius, inv_mass, contact_row, contact_count, conta
     Args:
         src: positions the constraints are evaluated at [m], (>= n, 3).
         ref: start-of-substep positions, friction slips are measured from them [m], (>= n, 3).
-        n: number of live particles. radius [m], inv_mass [1/kg]: (>= n,).
-        contact_row, contact_count, contact_rest: the contact lists of
-            ``sim.kernels.held.attach_held``: partner rows (>= n, L), counts (>= n,) and rest
-            distances [m] (>= n, L).
-        friction: apply friction (False in pre-stabilization). mu_s, mu_k: particle friction.
-        omega: relaxation factor. first: first friction pass of the substep (reset accumulators).
-        pair_n, pair_t: per contact slot accumulators [m], (>= n, L).
-        lo, hi: container corners [m], (3,); floor z = lo[2], walls at lo/hi in x and y.
-        wall_mu_s, wall_mu_k: friction against floor, walls and obstacles.
-        obstacles: static axis-aligned boxes (B, 6) = centre, half extents [m].
-        held_wall: held distances to the container walls, floor and obstacles [m], (>= n, 6).
-        has_bucket, bucket_boxes: bucket plates in the body frame (P, 6) [m].
-        b_rot, b_trans: bucket pose used for the constraint, (3, 3) and (3,).
-        m_rot, m_trans: rigid motion of the bucket over the substep, y -> m_rot y + m_trans.
-        bucket_mu_s, bucket_mu_k: friction against the bucket.
-        wall_n, wall_t: per collider slot accumulators [m], (>= n, 7).
-        stabilize: also add each particle's displacement to ``shifted`` (pre-stabilization).
-        shifted: see ``stabilize`` [m], (>= n, 3).
         dst: output positions [m], (>= n, 3); must not alias ``src``.
+        n: number of live particles. radius [m], inv_mass [1/kg]: (>= n,).
+        contacts: a :class:`~sim.kernels.groups.Contacts` (lists and per-slot accumulators).
+        walls: a :class:`~sim.kernels.groups.WallContacts`. col: the
+            :class:`~sim.kernels.groups.Colliders`.
+        pose: bucket pose of the constraint. motion: rigid motion of the bucket over the substep
+            (both :class:`~sim.kernels.groups.BucketPose`).
+        mu: :class:`~sim.kernels.groups.Friction` (coefficients and relaxation ``omega``).
+        first: first pass of the substep (resets the accumulators).
+        stabilize: a pre-stabilization pass: no friction, and each particle's displacement is also
+            added to ``shifted`` [m], (>= n, 3).
     """
-    ball = bucket_sphere(bucket_boxes, b_rot, b_trans)
+    friction = not stabilize
+    ball = bucket_sphere(col.bucket_boxes, pose.rot, pose.trans)
     for i in prange(n):
-        cx, cy, cz = _particle_correction(i, src, ref, inv_mass, contact_row, contact_count, contact_rest, friction,
-                                          mu_s, mu_k, omega, first, pair_n, pair_t)  # fmt: skip
-        px, py, pz = _collide_point(
-            i, src[i, 0] + cx, src[i, 1] + cy, src[i, 2] + cz, radius[i], ref, friction, first,
-            lo, hi, wall_mu_s, wall_mu_k, obstacles, held_wall, has_bucket, bucket_boxes, b_rot, b_trans, ball,
-            m_rot, m_trans, bucket_mu_s, bucket_mu_k, wall_n, wall_t,
-        )  # fmt: skip
+        cx, cy, cz = _particle_correction(i, src, ref, inv_mass, contacts, friction, mu, first)
+        px, py, pz = _collide_point(i, (src[i, 0] + cx, src[i, 1] + cy, src[i, 2] + cz), radius[i], ref, friction,
+                                    first, walls, col, pose, ball, motion, mu)  # fmt: skip
         if stabilize:
             shifted[i, 0] += px - src[i, 0]
             shifted[i, 1] += py - src[i, 1]
@@ -329,23 +321,18 @@ def jacobi_pass(src, ref, n, radius, inv_mass, contact_row, contact_count, conta
 
 
 @njit()
-def solve_iterations(iterations, pos, ref, n, radius, inv_mass, contact_row, contact_count, contact_rest,
-                     friction, mu_s, mu_k, omega, pair_n, pair_t, lo, hi, wall_mu_s, wall_mu_k, obstacles,
-                     held_wall, has_bucket, bucket_boxes, b_rot, b_trans, m_rot, m_trans, bucket_mu_s, bucket_mu_k,
-                     wall_n, wall_t, scratch):  # fmt: skip
-    """``iterations`` :func:`jacobi_pass` calls of one substep, ``pos`` -> ``pos`` in place.
+def solve_iterations(iterations, pos, ref, scratch, n, radius, inv_mass, contacts, walls, col, pose, motion, mu):
+    """``iterations`` friction :func:`jacobi_pass` calls of one substep, ``pos`` -> ``pos`` in place.
 
     The passes alternate between ``pos`` and ``scratch`` (>= n, 3; overwritten), the first one
-    resetting the friction accumulators; one call instead of one per iteration saves the
-    dispatch of the many arguments. Arguments as for :func:`jacobi_pass`.
+    resetting the accumulators; one call instead of one per iteration saves the dispatch of the
+    arguments. Arguments as for :func:`jacobi_pass`.
     """
     src = pos
     dst = scratch
     for it in range(iterations):
-        jacobi_pass(src, ref, n, radius, inv_mass, contact_row, contact_count, contact_rest, friction, mu_s, mu_k,
-                    omega, it == 0, pair_n, pair_t, lo, hi, wall_mu_s, wall_mu_k, obstacles, held_wall, has_bucket,
-                    bucket_boxes, b_rot, b_trans, m_rot, m_trans, bucket_mu_s, bucket_mu_k, wall_n, wall_t, False,
-                    scratch, dst)  # fmt: skip
+        jacobi_pass(src, ref, dst, n, radius, inv_mass, contacts, walls, col, pose, motion, mu, it == 0, False,
+                    scratch)  # fmt: skip
         src, dst = dst, src
     if iterations % 2:  # the result is in scratch
         for i in range(n):
@@ -354,17 +341,15 @@ def solve_iterations(iterations, pos, ref, n, radius, inv_mass, contact_row, con
 
 
 @njit(inline="always")
-def _project_point(i, px, py, pz, ri, lo, hi, obstacles, held_wall, has_bucket, bucket_boxes, b_rot, b_trans, ball,
-                   wall_n, wall_t):  # fmt: skip
-    """Hard push-out (no friction) of one particle from the bucket, obstacles and container.
+def _project_point(i, p, ri, walls, col, pose, ball):
+    """Hard push-out (no friction) of particle ``i`` at ``p`` from the bucket, obstacles and container.
 
-    ``ball`` is :func:`bucket_sphere` of the bucket at this pose.
+    ``ball`` is :func:`bucket_sphere` of the bucket at ``pose``.
     """
+    px, py, pz = p
     for _ in range(3):  # repeated while it moves: a particle in a corner touches two colliders
-        qx, qy, qz = _collide_point(
-            i, px, py, pz, ri, wall_n, False, False, lo, hi, 0.0, 0.0, obstacles, held_wall,
-            has_bucket, bucket_boxes, b_rot, b_trans, ball, b_rot, b_trans, 0.0, 0.0, wall_n, wall_t,
-        )  # fmt: skip
+        qx, qy, qz = _collide_point(i, (px, py, pz), ri, walls.normal, False, False, walls, col, pose, ball, pose,
+                                    Friction(0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0))  # fmt: skip
         moved = qx != px or qy != py or qz != pz
         px, py, pz = qx, qy, qz
         if not moved:
@@ -373,54 +358,65 @@ def _project_point(i, px, py, pz, ri, lo, hi, obstacles, held_wall, has_bucket, 
 
 
 @pnjit()
-def project_colliders(pos, n, radius, lo, hi, obstacles, held_wall, has_bucket, bucket_boxes, b_rot, b_trans,
-                      wall_n, wall_t):  # fmt: skip
-    """Hard push-out (no friction) of every particle from the bucket, obstacles and container."""
-    ball = bucket_sphere(bucket_boxes, b_rot, b_trans)
+def project_colliders(pos, n, radius, walls, col, pose):
+    """Hard push-out (no friction) of every particle from the :class:`~sim.kernels.groups.Colliders`.
+
+    ``pos`` (>= n, 3) [m] is updated in place; ``pose`` is the bucket's; ``walls.held`` is read.
+    """
+    ball = bucket_sphere(col.bucket_boxes, pose.rot, pose.trans)
     for i in prange(n):
-        px, py, pz = _project_point(i, pos[i, 0], pos[i, 1], pos[i, 2], radius[i], lo, hi, obstacles, held_wall,
-                                    has_bucket, bucket_boxes, b_rot, b_trans, ball, wall_n, wall_t)  # fmt: skip
+        px, py, pz = _project_point(i, (pos[i, 0], pos[i, 1], pos[i, 2]), radius[i], walls, col, pose, ball)
         pos[i, 0] = px
         pos[i, 1] = py
         pos[i, 2] = pz
 
 
+class VelocityRule(NamedTuple):
+    """The end of a substep (:func:`update_velocities`): speed limits and the flag bits it sets or reads."""
+
+    max_speed: float
+    """Speeds are clamped to this [m/s]."""
+    sleep_speed: float
+    """Slower particles that the bucket does not touch sleep [m/s]."""
+    moved: int
+    """Flag bit set on a particle whose position changes."""
+    settle: int
+    """Flag bit of particles that must not gain speed this substep (0: none)."""
+
+
 @pnjit()
-def update_velocities(x_pred, x_prev, n, dt, max_speed, sleep_speed, bucket_contact, v, v_held, x, flags, moved,
-                      settle, v_start, radius, lo, hi, obstacles, held_wall, has_bucket, bucket_boxes, b_rot, b_trans,
-                      wall_n, wall_t):  # fmt: skip
+def update_velocities(x, x_prev, x_pred, v, v_held, flags, n, dt, rule, v_start, radius, walls, col, pose):
     """Project out of the colliders, then ``v = (x_pred - x_prev) / dt`` (clamped) and ``x = x_pred``.
 
     The projection (:func:`project_colliders`, fused here to save a pass over the particles)
     guarantees that no particle ends the substep inside a collider.
 
-    Sleeping: a particle slower than ``sleep_speed`` that the bucket did not touch this substep
-    stays at its start position (pushed out of the colliders if it was in one) with ``v = 0``,
-    and its computed velocity is held back in ``v_held`` (added again by the next
-    :func:`predict`). A particle the contacts hold (resting or slightly creeping) keeps a small,
-    bounded held velocity and does not drift; one that really accelerates (sliding, falling)
-    builds up speed over the substeps and wakes up once past the threshold.
+    Sleeping: a particle slower than ``rule.sleep_speed`` that the bucket did not touch this
+    substep (``walls.normal[i, 6]`` is 0) stays at its start position (pushed out of the
+    colliders if it was in one) with ``v = 0``, and its computed velocity is held back in
+    ``v_held`` (added again by the next :func:`predict`). A particle the contacts hold (resting
+    or slightly creeping) keeps a small, bounded held velocity and does not drift; one that
+    really accelerates (sliding, falling) builds up speed over the substeps and wakes up once
+    past the threshold.
 
     Args:
-        bucket_contact: per particle, the bucket's normal correction this substep [m], (>= n,);
-            a particle with a positive value never sleeps.
-        v, v_held: outputs [m/s], (>= n, 3).
         x: positions [m], (>= n, 3): start of the substep on entry, ``x_pred`` on return.
-        flags, moved: a particle whose position changes gets the bit ``moved`` in ``flags``.
-        settle, v_start: a particle with the bit ``settle`` (set by an adaptivity pass around
-            the particles it changed, for one frame) that would end the substep faster than it
-            started, ``v_start`` (>= n, 3) [m/s], moves to ``x_pred`` but keeps ``v_start``:
-            the substeps resolve what the change left unbalanced without turning it into
-            kinetic energy (the paper's energy-neutral step).
-        radius, lo, hi, obstacles, has_bucket, bucket_boxes, b_rot, b_trans, wall_n, wall_t: the
-            colliders at the end of the substep (see :func:`project_colliders`).
+        x_prev, x_pred: start and end positions of the substep [m], (>= n, 3).
+        v, v_held: outputs [m/s], (>= n, 3).
+        flags: particle flags (>= n,); a particle whose position changes gets ``rule.moved``.
+        n: live particles. dt: substep [s]. rule: a :class:`VelocityRule`.
+        v_start: velocities at the start of the substep [m/s], (>= n, 3): a particle flagged
+            ``rule.settle`` (set by an adaptivity pass around the particles it changed, for one
+            frame) that would end the substep faster than that moves to ``x_pred`` but keeps
+            ``v_start``: the substeps resolve what the change left unbalanced without turning it
+            into kinetic energy (the paper's energy-neutral step).
+        radius, walls, col, pose: the colliders at the end of the substep (see
+            :func:`project_colliders`).
     """
     inv_dt = 1.0 / dt
-    ball = bucket_sphere(bucket_boxes, b_rot, b_trans)
+    ball = bucket_sphere(col.bucket_boxes, pose.rot, pose.trans)
     for i in prange(n):
-        px, py, pz = _project_point(i, x_pred[i, 0], x_pred[i, 1], x_pred[i, 2], radius[i], lo, hi, obstacles,
-                                    held_wall, has_bucket, bucket_boxes, b_rot, b_trans, ball, wall_n,
-                                    wall_t)  # fmt: skip
+        px, py, pz = _project_point(i, (x_pred[i, 0], x_pred[i, 1], x_pred[i, 2]), radius[i], walls, col, pose, ball)
         x_pred[i, 0] = px
         x_pred[i, 1] = py
         x_pred[i, 2] = pz
@@ -428,28 +424,27 @@ def update_velocities(x_pred, x_prev, n, dt, max_speed, sleep_speed, bucket_cont
         vy = (x_pred[i, 1] - x_prev[i, 1]) * inv_dt
         vz = (x_pred[i, 2] - x_prev[i, 2]) * inv_dt
         speed = math.sqrt(vx * vx + vy * vy + vz * vz)
-        settling = (flags[i] & settle) != 0 and (
+        settling = (flags[i] & rule.settle) != 0 and (
             speed * speed > v_start[i, 0] ** 2 + v_start[i, 1] ** 2 + v_start[i, 2] ** 2
         )
         if settling:
             for a in range(3):
                 v[i, a] = v_start[i, a]
-        elif speed < sleep_speed and bucket_contact[i] <= 0.0:
+        elif speed < rule.sleep_speed and walls.normal[i, 6] <= 0.0:
             v_held[i, 0] = vx
             v_held[i, 1] = vy
             v_held[i, 2] = vz
             # back to the start position, itself kept out of the colliders
-            px, py, pz = _project_point(i, x_prev[i, 0], x_prev[i, 1], x_prev[i, 2], radius[i], lo, hi, obstacles,
-                                        held_wall, has_bucket, bucket_boxes, b_rot, b_trans, ball, wall_n,
-                                        wall_t)  # fmt: skip
+            px, py, pz = _project_point(i, (x_prev[i, 0], x_prev[i, 1], x_prev[i, 2]), radius[i], walls, col, pose,
+                                        ball)  # fmt: skip
             x_pred[i, 0] = px
             x_pred[i, 1] = py
             x_pred[i, 2] = pz
             for a in range(3):
                 v[i, a] = 0.0
         else:
-            if speed > max_speed:
-                s = max_speed / speed
+            if speed > rule.max_speed:
+                s = rule.max_speed / speed
                 vx *= s
                 vy *= s
                 vz *= s
@@ -459,7 +454,7 @@ def update_velocities(x_pred, x_prev, n, dt, max_speed, sleep_speed, bucket_cont
             for a in range(3):
                 v_held[i, a] = 0.0
         if x[i, 0] != x_pred[i, 0] or x[i, 1] != x_pred[i, 1] or x[i, 2] != x_pred[i, 2]:
-            flags[i] |= moved
+            flags[i] |= rule.moved
         for a in range(3):
             x[i, a] = x_pred[i, a]
 

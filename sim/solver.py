@@ -1,0 +1,183 @@
+"""The PBD substep: its buffers and the sequence predict, neighbour lists, solve, velocity update."""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from sim.bucket import Bucket
+from sim.kernels.groups import BucketPose, Colliders, Contacts, Friction, WallContacts
+from sim.kernels.held import attach_held, permute_held
+from sim.kernels.neighbors import permute_particles
+from sim.kernels.pbd import (
+    VelocityRule,
+    bounding_box,
+    jacobi_pass,
+    max_displacement,
+    predict,
+    project_colliders,
+    solve_iterations,
+    update_velocities,
+)
+from sim.neighbors import NeighborGrid
+from sim.params import SimParams
+from sim.state import FLAG_MOVED, FLAG_SETTLE, HELD_SLOTS, ParticleState
+
+#: The lists are rebuilt once some particle has moved this fraction of the margin since the last
+#: build (a Verlet skin: two particles closing in each by less than half the margin stay listed).
+SKIN_FRACTION = 0.45
+
+
+class Solver:
+    """Runs PBD substeps on a :class:`~sim.state.ParticleState` and owns the solver's buffers.
+
+    Args:
+        params: solver parameters.
+        state: the particles (the solver swaps its position buffers).
+        colliders: the container, obstacles and bucket plates.
+        max_radius: the largest LR radius that will occur [m] (sets the neighbour reach).
+
+    Attributes:
+        grid: the neighbour grid; its lists hold every pair closer than r_i + r_j + ``margin``
+            at the last build. margin: that extra distance [m]. n_builds: list builds so far.
+        contacts: the contact lists (neighbour lists plus held contacts) with their accumulators.
+        walls: held collider distances and per-collider accumulators.
+    """
+
+    def __init__(self, params: SimParams, state: ParticleState, colliders: Colliders, max_radius: float) -> None:
+        p, cap = params, state.capacity
+        self.params = params
+        self.state = state
+        self.colliders = colliders
+        self.margin = p.neighbor_margin * p.radius
+        # cells of half the reach of two base particles (each particle scans the cells within its
+        # own radius plus the largest one plus the margin), fitted to the particles at every build
+        reach = 2.0 * max_radius + self.margin
+        self.grid = NeighborGrid(colliders.lo - reach, colliders.hi + reach, p.radius + self.margin / 2, cap,
+                                 p.max_neighbors)  # fmt: skip
+        width = p.max_neighbors + HELD_SLOTS  # see attach_held
+        self.contacts = Contacts(np.zeros((cap, width), dtype=np.int32), np.zeros(cap, dtype=np.int64),
+                                 np.zeros((cap, width)), np.zeros((cap, width)), np.zeros((cap, width)))  # fmt: skip
+        self.walls = WallContacts(state.held_wall, np.zeros((cap, 7)), np.zeros((cap, 7)))
+        self.friction = Friction(p.friction_static, p.friction_kinetic, p.boundary_friction_static,
+                                 p.boundary_friction_kinetic, p.bucket_friction_static, p.bucket_friction_kinetic,
+                                 p.relaxation)  # fmt: skip
+        self._stabilize = Friction(0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0)  # contacts only, unrelaxed
+        self._rules = {settle: VelocityRule(p.max_speed, p.sleep_speed, int(FLAG_MOVED), int(settle))
+                       for settle in (0, FLAG_SETTLE)}  # fmt: skip
+        self._still = BucketPose(np.eye(3), np.zeros(3))
+        self._held_tmp = (np.zeros(cap, dtype=np.int64), np.zeros((cap, HELD_SLOTS), dtype=np.int64),
+                          np.zeros((cap, HELD_SLOTS)))  # fmt: skip
+        self._x_build = np.zeros((cap, 3))
+        self._v_start = np.zeros((cap, 3))  # velocities at the start of a substep
+        self._tmp1 = np.zeros(cap)
+        self._box = (np.zeros(3), np.zeros(3))
+        self._valid = False
+        self.n_builds = 0
+
+    # ------------------------------------------------------------------ substep
+    def substep(self, dt: float, gravity: np.ndarray, bucket: Bucket | None, settle: bool) -> float:
+        """Advance the particles by ``dt`` [s]; returns the seconds spent building neighbour lists.
+
+        ``settle``: the particles flagged ``FLAG_SETTLE`` gain no speed in this substep.
+        """
+        s, n = self.state, self.state.n
+        if bucket is not None:
+            bucket.begin_substep(dt)
+            start, end = BucketPose(bucket.rot0, bucket.trans0), BucketPose(bucket.rot1, bucket.trans1)
+            motion = BucketPose(bucket.motion_rot, bucket.motion_trans)
+        else:
+            start = end = motion = self._still
+        if settle:
+            np.copyto(self._v_start[:n], s.v[:n])
+        predict(s.x, s.v, s.v_held, n, dt, gravity, self.params.damping, s.x_prev, s.x_pred)
+        t_lists = self._refresh_neighbors()
+        self._stabilize_start(start)
+        solve_iterations(self.params.iterations, s.x_pred, s.x_prev, s.correction, n, s.radius, s.inv_mass,
+                         self.contacts, self.walls, self.colliders, end, motion, self.friction)  # fmt: skip
+        update_velocities(s.x, s.x_prev, s.x_pred, s.v, s.v_held, s.flags, n, dt,
+                          self._rules[FLAG_SETTLE if settle else 0], self._v_start, s.radius, self.walls,
+                          self.colliders, end)  # fmt: skip
+        if bucket is not None:
+            bucket.end_substep()
+        return t_lists
+
+    def _stabilize_start(self, pose: BucketPose) -> None:
+        """Pre-stabilization: contacts evaluated at the start positions move start and predicted ones.
+
+        Overlaps then vanish without turning into velocity.
+        """
+        s = self.state
+        for _ in range(self.params.stabilization_iterations):
+            jacobi_pass(s.x_prev, s.x_prev, s.correction, s.n, s.radius, s.inv_mass, self.contacts, self.walls,
+                        self.colliders, pose, self._still, self._stabilize, False, True, s.x_pred)  # fmt: skip
+            s.x_prev, s.correction = s.correction, s.x_prev
+
+    def project_positions(self, pose: BucketPose) -> None:
+        """Push the particle positions out of the colliders, the bucket at ``pose`` (velocities kept)."""
+        s = self.state
+        project_colliders(s.x, s.n, s.radius, self.walls, self.colliders, pose)
+
+    # ------------------------------------------------------------------ neighbour lists
+    @property
+    def neighbors_valid(self) -> bool:
+        """The neighbour and contact lists hold the current particles."""
+        return self._valid
+
+    def invalidate(self) -> None:
+        """Rebuild the lists at the next substep (particles were added, removed or replaced)."""
+        self._valid = False
+
+    def _refresh_neighbors(self) -> float:
+        """Rebuild the lists at the predicted positions if they may miss a pair; returns the seconds spent."""
+        s, n = self.state, self.state.n
+        t0 = time.perf_counter()
+        if not self._valid or max_displacement(s.x_pred, self._x_build, n) > SKIN_FRACTION * self.margin:
+            self._rebuild(s.x_pred)
+        return time.perf_counter() - t0
+
+    def _rebuild(self, positions: np.ndarray) -> None:
+        """Sort the particles by cell (reordering every array) and rebuild the lists at ``positions``."""
+        s, n = self.state, self.state.n
+        # keep particles sorted by cell: neighbours then sit close together in memory
+        if n:
+            lo, hi = self._box
+            bounding_box(positions, n, lo, hi)
+            self.grid.refit(lo, hi + 1e-9)
+        self.grid.sort(positions, n)
+        permute_particles(self.grid.order, n, (s.x, s.x_prev, s.x_pred, s.v, s.v_held, s.x_frame, self._v_start),
+                          (s.mass, s.inv_mass, s.radius, s.cooldown, s.r_frame, s.calm, s.surface), s.flags, s.level,
+                          s.correction, self._tmp1)  # fmt: skip
+        permute_held(self.grid.order, n, self._tmp1, s.held_count, s.held_row, s.held_dist, s.held_wall,
+                     *self._held_tmp)  # fmt: skip
+        self.grid.build(positions, s.radius, n, self.margin, sorted_=True)
+        self.attach_held()
+        self._x_build[:n] = positions[:n]
+        self._valid = True
+        self.n_builds += 1
+
+    def attach_held(self) -> None:
+        """Make the contact lists from the neighbour lists and the current held contacts.
+
+        Run after a list build and after every change of the holds (an adaptivity pass).
+        """
+        s, c = self.state, self.contacts
+        attach_held(s.n, s.radius, self.grid.nbr, self.grid.count, s.held_count, s.held_row, s.held_dist, c.row,
+                    c.count, c.rest)  # fmt: skip
+
+    def build_positions(self) -> np.ndarray:
+        """Where the current lists were built [m], (n, 3) copy (part of a snapshot)."""
+        return self._x_build[: self.state.n].copy()
+
+    def restore_lists(self, positions: np.ndarray) -> None:
+        """Rebuild the lists exactly as they were built at ``positions`` (n, 3) [m] (from a snapshot).
+
+        The particles are not reordered: a snapshot stores them in the order of that build.
+        """
+        n = self.state.n
+        self._x_build[:n] = positions
+        self.grid.refit(positions.min(axis=0), positions.max(axis=0) + 1e-9)
+        self.grid.build(self._x_build, self.state.radius, n, self.margin)
+        self.attach_held()
+        self._valid = True
