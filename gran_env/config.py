@@ -75,7 +75,7 @@ class ExcavationConfig:
     progress_weight: float = _f(5.0, 0.0, 1e3)
     """Potential-based shaping (0 = off): reward per target of change in load * progress, where
     progress in [0, 1] rises with the bucket's height over the divider and its way to the zone.
-    Without it PPO does not learn the dig-lift-carry-tip sequence in 100k steps (README, Training)."""
+    Without it PPO does not learn the dig-lift-carry-tip sequence (docs/training.md)."""
 
     # --- runtime ---------------------------------------------------------------------------------
     num_threads: int = _i(0, 0, 256)
