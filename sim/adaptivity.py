@@ -19,6 +19,10 @@ import numpy as np
 from sim.errors import SimulationError
 from sim.kernels.adaptivity import (
     SPLIT_MASSES,
+    ClassifyRule,
+    Columns,
+    MergeScratch,
+    Particles,
     classify,
     column_extent,
     compact,
@@ -32,9 +36,21 @@ from sim.kernels.adaptivity import (
     split_candidates,
     split_particles,
 )
+from sim.kernels.groups import Held
 from sim.kernels.held import tighten_held, update_held, update_walls
 from sim.neighbors import NeighborGrid
-from sim.state import FIELD_SUPPORT, FLAG_MOVED, FLAG_SETTLE, HELD_SLOTS
+from sim.state import FIELD_SUPPORT, FLAG_MOVED, FLAG_SETTLE, HELD_SLOTS, ParticleState
+
+
+def particles_of(state: ParticleState) -> Particles:
+    """The LR arrays of ``state`` as a :class:`~sim.kernels.adaptivity.Particles` group (views)."""
+    return Particles(state.x, state.v, state.v_held, state.mass, state.inv_mass, state.radius, state.level,
+                     state.cooldown, state.calm, state.flags)  # fmt: skip
+
+
+def held_of(state: ParticleState) -> Held:
+    """The held contacts of ``state`` as a :class:`~sim.kernels.groups.Held` group (views)."""
+    return Held(state.held_count, state.held_row, state.held_dist)
 
 
 class Adaptivity:
@@ -59,13 +75,13 @@ class Adaptivity:
         # after the merges by up to one more)
         self.search = 3.0 * sim.max_radius
         self.search_pushed = 4.0 * sim.max_radius
-        boxes = sim._bucket_boxes  # the bucket's reach from its origin: plate centre plus half diagonal [m]
+        boxes = sim.colliders.bucket_boxes  # the bucket's reach from its origin: plate centre plus half diagonal [m]
         self.bucket_arm = float(np.max(np.linalg.norm(boxes[:, :3], axis=1) + np.linalg.norm(boxes[:, 3:], axis=1),
                                        initial=0.0))  # fmt: skip
         self.column = p.radius  # side of the columns of the surface depth test [m]
         extent = np.asarray(sim.domain_hi) - np.asarray(sim.domain_lo)
-        self.tops = np.zeros(tuple(np.maximum(np.ceil(extent[:2] / self.column).astype(int), 1)))
-        self.bottoms = np.zeros_like(self.tops)
+        tops = np.zeros(tuple(np.maximum(np.ceil(extent[:2] / self.column).astype(int), 1)))
+        self.columns = Columns(tops, np.zeros_like(tops), self.column)
         self.seed = np.ones(self.grid.n_cells, dtype=np.uint8)  # cells changed since the last pass
         self.near = np.zeros(self.grid.n_cells, dtype=np.uint8)  # scratch of flag_near
         self._near_tmp = np.zeros_like(self.near)
@@ -77,15 +93,17 @@ class Adaptivity:
         self.partner = np.zeros(cap, dtype=np.int64)
         self.removed = np.zeros(cap, dtype=np.int64)
         self.directions = np.zeros((cap, 3))
-        self.dead = np.zeros(cap, dtype=np.bool_)
-        self.second_child = np.full(cap, -1, dtype=np.int64)
-        width = 2 * (p.max_neighbors + HELD_SLOTS) * 2
-        self.cand = np.zeros(width, dtype=np.int64)
-        self.touched = np.zeros(width, dtype=np.bool_)
-        self.load = np.zeros(width)
-        self.listed = np.zeros(cap, dtype=np.bool_)  # rows in cand (all False between uses)
-        self.wall_touched = np.zeros(6, dtype=np.bool_)
-        self.wall_load = np.zeros(6)
+        width = 2 * (p.max_neighbors + HELD_SLOTS) * 2  # list and held neighbours of a pair, and their children
+        self.scratch = MergeScratch(
+            dead=np.zeros(cap, dtype=np.bool_),
+            second_child=np.full(cap, -1, dtype=np.int64),
+            cand=np.zeros(width, dtype=np.int64),
+            touched=np.zeros(width, dtype=np.bool_),
+            load=np.zeros(width),
+            listed=np.zeros(cap, dtype=np.bool_),
+            wall_touched=np.zeros(6, dtype=np.bool_),
+            wall_load=np.zeros(6),
+        )
         self.n_merges = 0
         self.n_splits = 0
         self.n_unheld = 0
@@ -108,27 +126,25 @@ class Adaptivity:
         g = self.grid
         # cool-downs and calm times, and where particles moved this frame (flags are cleared
         # every frame, the seeds are not)
-        seed = (g.origin, g.inv_h, g.dims, self.seed)
-        moved, expired = note_frame(st.x, st.x_frame, st.v, st.flags, FLAG_MOVED, st.cooldown, st.calm, n,
-                                    p.frame_dt, p.adaptive_merge_speed, p.adaptive_calm_time, *seed)  # fmt: skip
+        cells = g.cells()
+        lr = particles_of(st)
+        held = held_of(st)
+        moved, expired = note_frame(lr, st.x_frame, n, FLAG_MOVED, p.frame_dt, p.adaptive_merge_speed,
+                                    p.adaptive_calm_time, cells, self.seed)  # fmt: skip
         self._due |= moved or expired
         self.n_merges = self.n_splits = self.n_unheld = self.n_classified = 0
         if s.frame % p.adaptive_interval:
             return
         if not (self._changed or self._due or s.bucket is not None) or not could_change(
-            st.mass, st.cooldown, st.calm, st.flags, st.radius, st.held_count, st.held_wall, n,
-            SPLIT_MASSES * p.base_mass, p.adaptive_calm_time,
+            lr, held, st.held_wall, n, SPLIT_MASSES * p.base_mass, p.adaptive_calm_time,
         ):  # fmt: skip
             self.n_skipped += 1
             return
         self._due = False
-        held = (st.held_count, st.held_row, st.held_dist)
-        walls = (st.held_wall, s.domain_lo, s.domain_hi, s.obstacles)
-        update_held(st.x, st.v, st.radius, n, *held)
-        update_walls(st.x, st.radius, n, *walls)
+        update_held(st.x, st.v, st.radius, n, held)
+        update_walls(st.x, st.radius, n, st.held_wall, s.colliders)
         g.sort(st.x, n)
-        cells = (g.origin, g.inv_h, g.dims, g.start, g.order, self.search)
-        column_extent(st.x, st.radius, n, s.domain_lo, self.column, self.tops, self.bottoms)
+        column_extent(st.x, st.radius, n, s.colliders.lo, self.columns)
         b = s.bucket
         has_bucket = b is not None
         # the boundary band around the bucket covers its travel until the next pass
@@ -136,35 +152,40 @@ class Adaptivity:
         if has_bucket:
             speed = float(np.linalg.norm(b.velocity)) + abs(b.pitch_rate) * self.bucket_arm
             bucket_reach += speed * p.adaptive_interval * p.frame_dt
-        self.n_classified = classify(
-            st.x, st.v, st.radius, st.mass, st.cooldown, st.calm, st.flags, n, g.origin, g.inv_h, g.dims, g.start,
-            g.order, self.seed, self.reach, 2.0 * p.radius, s.max_radius, s.domain_lo, s.domain_hi,
-            SPLIT_MASSES * p.base_mass, p.adaptive_calm_time, self.tops, self.bottoms, self.column,
-            p.adaptive_surface_depth * p.radius, p.adaptive_isolated,
-            p.adaptive_split_offset, p.adaptive_merge_offset, p.adaptive_planar_ratio, p.adaptive_merge_speed,
-            has_bucket, s._bucket_boxes, b.rotation if has_bucket else s._eye,
-            b.position if has_bucket else s._zero3, bucket_reach, st.surface, self.status, self._todo, self._work,
-        )  # fmt: skip
+        rule = ClassifyRule(
+            reach=self.reach,
+            shell=2.0 * p.radius,
+            r_max=s.max_radius,
+            heavy_mass=SPLIT_MASSES * p.base_mass,
+            calm_time=p.adaptive_calm_time,
+            surface_depth=p.adaptive_surface_depth * p.radius,
+            n_isolated=p.adaptive_isolated,
+            split_offset=p.adaptive_split_offset,
+            merge_offset=p.adaptive_merge_offset,
+            planar_ratio=p.adaptive_planar_ratio,
+            merge_speed=p.adaptive_merge_speed,
+            bucket_reach=bucket_reach,
+        )
+        self.n_classified = classify(lr, n, cells, self.seed, rule, self.columns, s.colliders, s.bucket_pose(),
+                                     st.surface, self.status, self._todo, self._work)  # fmt: skip
         self.seed[:] = 0
-        nbr = (s.grid.nbr, s.grid.count)
-        scratch = (self.dead, self.second_child, self.cand, self.touched, self.load, self.listed)
-        wall_scratch = (self.wall_touched, self.wall_load)
-        self.dead[:n] = False  # appended children set their own rows
-        self.second_child[:n] = -1
+        nbr = s.grid.neighbors()
+        scratch = self.scratch
+        scratch.dead[:n] = False  # appended children set their own rows
+        scratch.second_child[:n] = -1
         self.n_unheld = 0
         # split first: children are appended, so the neighbour lists of the old rows stay valid
-        k = split_candidates(self.status, st.mass, st.cooldown, st.flags, n, p.base_mass, self._splitting)
+        k = split_candidates(self.status, lr, n, p.base_mass, self._splitting)
         heavy = self._splitting[:n]
         self.n_splits = 0
         if k:
-            seed_cells(st.x, n, heavy, *seed)  # the parents' places
+            seed_cells(st.x, n, heavy, cells, self.seed)  # the parents' places
             u = s.rng.standard_normal((k, 3))
             u /= np.linalg.norm(u, axis=1, keepdims=True)
             self.directions[:n][heavy] = u
-            new_n, lost = split_particles(st.x, st.v, st.v_held, st.mass, st.inv_mass, st.radius, st.level,
-                                          st.cooldown, st.flags, n, self._splitting, p.base_mass, self.directions,
-                                          p.adaptive_cooldown, st.capacity, *nbr, *held, *walls, *cells,
-                                          *scratch, *wall_scratch)  # fmt: skip
+            new_n, lost = split_particles(lr, n, self._splitting, p.base_mass, self.directions, p.adaptive_cooldown,
+                                          st.capacity, nbr, held, st.held_wall, s.colliders, cells, self.search,
+                                          scratch)  # fmt: skip
             if new_n < 0:
                 raise SimulationError(
                     f"splitting {k} particles would exceed the LR capacity {st.capacity} ({n} live)"
@@ -178,7 +199,7 @@ class Adaptivity:
             self.n_splits = new_n - n
             self.n_unheld += lost
             st.n = n = new_n
-        pairs = pair_for_merge(st.x, st.v, st.mass, st.radius, n, self.status, *nbr,
+        pairs = pair_for_merge(lr, n, self.status, nbr,
                                p.adaptive_max_mass * p.base_mass * 1.0000001, p.adaptive_merge_speed,
                                p.adaptive_merge_room * p.radius if p.adaptive_merge_room > 0 else np.inf,
                                self.partner, p.adaptive_grade)  # fmt: skip
@@ -187,14 +208,13 @@ class Adaptivity:
             # the merged row's frame-start support ball grows to hold its partner's
             first = np.flatnonzero(self.partner[:n] > np.arange(n))
             second = self.partner[first]
-            seed_cells(st.x, n, self.partner[:n] >= 0, *seed)  # the pairs' places
+            seed_cells(st.x, n, self.partner[:n] >= 0, cells, self.seed)  # the pairs' places
             gap = np.linalg.norm(st.x_frame[first] - st.x_frame[second], axis=1)
             st.r_frame[first] = np.maximum(st.r_frame[first], st.r_frame[second] + gap / FIELD_SUPPORT)
             if s.hr is not None:  # the pairs' spheres, whose grains go into the merged ones below
                 old_balls = np.concatenate([np.column_stack([st.x[rows], st.radius[rows]]) for rows in (first, second)])
-            k, lost = merge_pairs(st.x, st.v, st.v_held, st.mass, st.inv_mass, st.radius, st.level, st.cooldown,
-                                  st.flags, n, self.partner, p.base_mass, p.adaptive_cooldown, *nbr, *held, *walls,
-                                  *cells, *scratch, *wall_scratch, self.removed,
+            k, lost = merge_pairs(lr, n, self.partner, p.base_mass, p.adaptive_cooldown, nbr, held, st.held_wall,
+                                  s.colliders, cells, self.search, scratch, self.removed,
                                   s.max_radius if self.n_splits else 0.0)  # fmt: skip
             self.n_merges = k
             self.n_unheld += lost
@@ -202,30 +222,29 @@ class Adaptivity:
             s.invalidate_neighbors()
             before = st.x[:n].copy()
             s.project_positions()  # a grown or moved particle must not reach into a collider
-            pushed = np.any(st.x[:n] != before, axis=1) & ~self.dead[:n]
+            pushed = np.any(st.x[:n] != before, axis=1) & ~scratch.dead[:n]
             # a pushed particle keeps its place: its holds follow the push and its new
             # overlaps are held too
-            tighten_held(st.x, before, st.radius, n, pushed, *held, *walls)
+            tighten_held(st.x, before, st.radius, n, pushed, held, st.held_wall, s.colliders)
             if self.n_merges and s.hr is not None:  # the grains of each pair go into the merged sphere
                 merged = np.column_stack([st.x[first], st.radius[first]])
                 s.hr.place_in_merged(np.column_stack([old_balls, np.concatenate([merged, merged])]))
-            self.n_unheld += hold_pushed(st.x, st.radius, n, pushed, *cells[:-1], self.search_pushed, self.dead,
-                                         self.second_child, *held)  # fmt: skip
+            self.n_unheld += hold_pushed(st.x, st.radius, n, pushed, cells, self.search_pushed, scratch, held)
             # grains near new or moved particles must be updated (the frame-start balls cover the
             # places of the removed partners and split parents)
             changed = pushed | (st.cooldown[:n] == p.adaptive_cooldown)
             st.flags[:n][changed] |= FLAG_MOVED
-            changed &= ~self.dead[:n]
+            changed &= ~scratch.dead[:n]
             # the particles near the changes settle into them without gaining kinetic energy
             # during the next frame (sim.kernels.pbd.update_velocities)
-            flag_near(st.x, n, changed, p.adaptive_settle_reach * p.radius, g.origin, g.inv_h, g.dims, self.near,
-                      self._near_tmp, st.flags, FLAG_SETTLE)  # fmt: skip
+            flag_near(st.x, n, changed, p.adaptive_settle_reach * p.radius, cells, self.near, self._near_tmp,
+                      st.flags, FLAG_SETTLE)  # fmt: skip
             s.settle_pending = True
-            seed_cells(before, n, pushed, *seed)
-            seed_cells(st.x, n, changed, *seed)  # the next pass looks around them
+            seed_cells(before, n, pushed, cells, self.seed)
+            seed_cells(st.x, n, changed, cells, self.seed)  # the next pass looks around them
             if self.n_merges:
                 st.n = n = compact((st.x, st.v, st.v_held, st.x_frame), (st.mass, st.inv_mass, st.radius,
-                                   st.cooldown, st.r_frame, st.calm, st.surface), st.flags, st.level, *held,
+                                   st.cooldown, st.r_frame, st.calm, st.surface), st.flags, st.level, held,
                                    st.held_wall, n, self.removed, self.n_merges)  # fmt: skip
         self._changed = bool(self.n_merges or self.n_splits)
         if not s._grid_dirty:  # the holds changed under valid lists (a rebuild attaches them itself)

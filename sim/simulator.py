@@ -11,7 +11,7 @@ import numpy as np
 from sim.adaptivity import Adaptivity
 from sim.bucket import Bucket
 from sim.errors import SimulationError
-from sim.kernels.groups import BucketPose, Colliders
+from sim.kernels.groups import BucketPose, Colliders, Contacts, Held
 from sim.kernels.held import attach_held, permute_held
 from sim.kernels.neighbors import permute_particles
 from sim.kernels.pbd import (
@@ -330,9 +330,8 @@ class Simulator:
         permute_particles(self.grid.order, n, s.correction, self._tmp1, s.x, s.x_prev, s.x_pred, s.v,
                           s.v_held, s.mass, s.inv_mass, s.radius, s.flags, s.level, s.cooldown, s.x_frame,
                           s.r_frame, s.calm, s.surface, self._v_start)  # fmt: skip
-        permute_held(self.grid.order, n, self._tmp1, s.held_count, s.held_row, s.held_dist, s.held_wall,
-                     self._held_count_tmp,
-                     self._held_row_tmp, self._held_dist_tmp)  # fmt: skip
+        permute_held(self.grid.order, n, self._tmp1, Held(s.held_count, s.held_row, s.held_dist), s.held_wall,
+                     Held(self._held_count_tmp, self._held_row_tmp, self._held_dist_tmp))  # fmt: skip
         self.grid.build(positions, s.radius, n, self.margin, sorted_=True)
         self.attach_held()
         self._x_build[:n] = positions[:n]
@@ -345,8 +344,9 @@ class Simulator:
         Run after a list build and after every change of the holds (an adaptivity pass).
         """
         s = self.state
-        attach_held(s.n, s.radius, self.grid.nbr, self.grid.count, s.held_count, s.held_row, s.held_dist,
-                    self._contact_row, self._contact_count, self._contact_rest)  # fmt: skip
+        attach_held(s.n, s.radius, self.grid.neighbors(), Held(s.held_count, s.held_row, s.held_dist),
+                    Contacts(self._contact_row, self._contact_count, self._contact_rest, self._pair_n,
+                             self._pair_t))  # fmt: skip
 
     def project_positions(self) -> None:
         """Push the particle positions out of the colliders (positions only, velocities kept)."""

@@ -1,6 +1,13 @@
-"""Adaptivity kernels: boundary classification, merge pairing, merge, split and compaction."""
+"""Adaptivity kernels: boundary classification, merge pairing, merge, split and compaction.
+
+The kernels take named argument groups: :class:`Particles` (the LR arrays), the rules of a pass
+(:class:`ClassifyRule`, :class:`Columns`), the bookkeeping of its merges and splits
+(:class:`MergeScratch`) and the shared groups of :mod:`sim.kernels.groups` (``Colliders``,
+``BucketPose``, ``Grid``, ``Neighbors``, ``Held``). ``sim.adaptivity.Adaptivity`` builds them.
+"""
 
 import math
+from typing import NamedTuple
 
 import numpy as np
 from numba import prange
@@ -28,6 +35,99 @@ SPLIT_MASSES = 2.0 * (1.0 - 1e-7)
 BOUNDARY = 0
 NEUTRAL = 1
 MERGEABLE = 2
+
+
+class Particles(NamedTuple):
+    """The LR particle arrays the adaptivity reads and rewrites (rows of ``sim.state.ParticleState``).
+
+    Rows index LR particles: the ``n`` live ones first, then spare rows (splits append there).
+    """
+
+    x: np.ndarray
+    """Positions [m], (capacity, 3)."""
+    v: np.ndarray
+    """Velocities [m/s], (capacity, 3); exactly 0 for a sleeping particle."""
+    v_held: np.ndarray
+    """Velocity a sleeping particle holds back [m/s], (capacity, 3)."""
+    mass: np.ndarray
+    """Masses [kg], (capacity,)."""
+    inv_mass: np.ndarray
+    """Inverse masses [1/kg], (capacity,)."""
+    radius: np.ndarray
+    """Radii [m], (capacity,)."""
+    level: np.ndarray
+    """Resolution level, log2 of the mass in base masses, (capacity,) int8."""
+    cooldown: np.ndarray
+    """Time left before the change back (a split after a merge, or the reverse) is allowed [s], (capacity,)."""
+    calm: np.ndarray
+    """How long the particle has been slower than the merge speed [s], (capacity,)."""
+    flags: np.ndarray
+    """Bit flags (``sim.state.FLAG_*``), (capacity,) int32."""
+
+
+class ClassifyRule(NamedTuple):
+    """The thresholds of :func:`classify` (see there for the tests (a)-(d) they set)."""
+
+    reach: float
+    """Neighbourhood radius, in the particle's own radii (a merged particle sees as many neighbours as a base one)."""
+    shell: float
+    """Surface gap within which a neighbour counts for the surface direction, test (b) [m]."""
+    r_max: float
+    """Largest LR radius [m]."""
+    heavy_mass: float
+    """A particle heavier than this may split [kg]."""
+    calm_time: float
+    """A particle calm for this long may merge [s]."""
+    surface_depth: float
+    """Depth below the top (or a free bottom) of its column within which test (b) applies [m]."""
+    n_isolated: int
+    """A particle with at most this many neighbours is isolated, test (a)."""
+    split_offset: float
+    """Surface offset above which a particle is boundary (dimensionless: 0 inside, about 0.3 on a flat top)."""
+    merge_offset: float
+    """Surface offset below which a particle may merge (dimensionless; below ``split_offset``: hysteresis)."""
+    planar_ratio: float
+    """Smallest / largest eigenvalue of the neighbour covariance below which it is a thin layer, test (c)."""
+    merge_speed: float
+    """A particle slower than this may merge [m/s]."""
+    bucket_reach: float
+    """Particles within this distance of the bucket are boundary, test (d) [m]."""
+
+
+class Columns(NamedTuple):
+    """Extent of the material over square columns from the container corner (:func:`column_extent`)."""
+
+    tops: np.ndarray
+    """Highest point of the spheres over each column [m], (nx, ny); -inf where none reaches."""
+    bottoms: np.ndarray
+    """Lowest point of the spheres under each column [m], (nx, ny); inf where none reaches."""
+    side: float
+    """Side of a column [m]."""
+
+
+class MergeScratch(NamedTuple):
+    """Bookkeeping and scratch of one pass's :func:`split_particles` and :func:`merge_pairs`.
+
+    ``W`` is the most neighbours two particles can have (list and held ones, doubled for the
+    children of split neighbours).
+    """
+
+    dead: np.ndarray
+    """Rows merged away in this pass, (capacity,) bool (False for the live ones before the pass)."""
+    second_child: np.ndarray
+    """The child appended when the row split in this pass, or -1, (capacity,) int64."""
+    cand: np.ndarray
+    """Rows of the neighbours of the particles being changed, (W,) int64."""
+    touched: np.ndarray
+    """Whether ``cand[t]`` touches them now, (W,) bool."""
+    load: np.ndarray
+    """The compression of that contact [m], (W,)."""
+    listed: np.ndarray
+    """Rows in ``cand``, (capacity,) bool; all False between uses."""
+    wall_touched: np.ndarray
+    """The static colliders (wall slots 0-5) they touch, (6,) bool."""
+    wall_load: np.ndarray
+    """The compression against each [m], (6,)."""
 
 
 @njit(inline="always")
@@ -75,13 +175,14 @@ def may_merge(i, calm, cooldown, flags, calm_time):
 
 
 @njit()
-def column_extent(x, radius, n, lo, cell, tops, bottoms):
-    """Top and bottom of the material over square columns of side ``cell`` from corner ``lo`` [m].
+def column_extent(x, radius, n, lo, columns):
+    """Top and bottom of the material over the square ``columns`` from corner ``lo`` [m].
 
-    ``tops`` / ``bottoms`` (nx, ny) get the highest / lowest point of the union of the spheres
-    over each column (z +- sqrt(r^2 - d^2), d the horizontal distance from a sphere's centre to
-    the nearest point of the column); -inf / inf where no sphere reaches.
+    ``columns.tops`` / ``columns.bottoms`` get the highest / lowest point of the union of the
+    spheres over each column (z +- sqrt(r^2 - d^2), d the horizontal distance from a sphere's
+    centre to the nearest point of the column); -inf / inf where no sphere reaches.
     """
+    tops, bottoms, cell = columns.tops, columns.bottoms, columns.side
     nx, ny = tops.shape
     for a in range(nx):
         for b in range(ny):
@@ -109,12 +210,13 @@ def column_extent(x, radius, n, lo, cell, tops, bottoms):
 
 
 @njit()
-def seed_cells(x, n, select, origin, inv_h, dims, seed):
-    """Flag the cells of ``x[i]`` for the rows ``i < n`` with ``select[i]``.
+def seed_cells(x, n, select, grid, seed):
+    """Flag the cells of ``x[i]`` [m] for the rows ``i < n`` with ``select[i]``.
 
-    ``seed`` holds one flag per cell of the adaptivity grid: places where something changed
-    since the last pass.
+    ``seed`` holds one flag per cell of ``grid`` (the adaptivity grid): places where something
+    changed since the last pass.
     """
+    origin, inv_h, dims = grid.origin, grid.inv_h, grid.dims
     for i in range(n):
         if select[i]:
             a, b, c = cell_coords(x[i, 0], x[i, 1], x[i, 2], origin, inv_h, dims)
@@ -122,14 +224,16 @@ def seed_cells(x, n, select, origin, inv_h, dims, seed):
 
 
 @njit()
-def note_frame(x, x_frame, v, flags, moved_bit, cooldown, calm, n, frame_dt, slow_speed, calm_time, origin, inv_h,
-               dims, seed):  # fmt: skip
+def note_frame(lr, x_frame, n, moved_bit, frame_dt, slow_speed, calm_time, grid, seed):
     """Per-frame bookkeeping between passes; returns (something moved, a cool-down or calm wait ended).
 
     Counts every cool-down down and every calm time up (or back to 0 for a particle at least
-    ``slow_speed`` [m/s] fast) by ``frame_dt`` [s], and flags in ``seed`` the cells of the
-    frame-start and end positions of every row with ``moved_bit`` in ``flags``.
+    ``slow_speed`` [m/s] fast) by ``frame_dt`` [s], and flags in ``seed`` (one per cell of
+    ``grid``) the cells of the frame-start (``x_frame`` [m]) and end positions of every row with
+    ``moved_bit`` in ``lr.flags``.
     """
+    x, v, flags, cooldown, calm = lr.x, lr.v, lr.flags, lr.cooldown, lr.calm
+    origin, inv_h, dims = grid.origin, grid.inv_h, grid.dims
     moved = False
     expired = False
     slow2 = slow_speed * slow_speed
@@ -155,13 +259,15 @@ def note_frame(x, x_frame, v, flags, moved_bit, cooldown, calm, n, frame_dt, slo
 
 
 @njit()
-def could_change(mass, cooldown, calm, flags, radius, held_count, held_wall, n, heavy_mass, calm_time):
+def could_change(lr, held, held_wall, n, heavy_mass, calm_time):
     """Whether a pass could change anything (returns at the first reason found).
 
     Some particle :func:`may_split` (heavier than ``heavy_mass`` [kg]) or :func:`may_merge` (calm
-    for ``calm_time`` [s]), or some contact or collider distance is held (``sim.kernels.held``),
-    which a pass updates.
+    for ``calm_time`` [s]), or some contact (``held``) or collider distance (``held_wall`` [m],
+    (>= n, 6)) is held (``sim.kernels.held``), which a pass updates.
     """
+    mass, cooldown, calm, flags, radius = lr.mass, lr.cooldown, lr.calm, lr.flags, lr.radius
+    held_count = held.count
     for i in range(n):
         if held_count[i] > 0 or may_split(i, mass, cooldown, flags, heavy_mass) or may_merge(i, calm, cooldown, flags,
                                                                                               calm_time):
@@ -204,15 +310,16 @@ def _dilate_axis(src, dst, dims, lo, hi, axis, k):
 
 
 @njit()
-def flag_near(x, n, select, reach, origin, inv_h, dims, cells, tmp, flags, bit):
+def flag_near(x, n, select, reach, grid, cells, tmp, flags, bit):
     """Set ``bit`` in ``flags`` for the rows ``i < n`` near a row with ``select[i]``.
 
-    On the grid ``origin``, ``inv_h``, ``dims``, a row is flagged when its cell lies within
+    On ``grid`` (its origin, cell size and dims), a row is flagged when its cell lies within
     k = ceil(reach / h) cells of a selected row's cell along every axis: every row within
     ``reach`` [m] of a selected one, and some up to two cells farther. The selected cells are
     widened by k along each axis in turn, inside their bounding box grown by k, so the cost does
     not grow with the reach or the grid. ``cells`` and ``tmp`` (one uint8 per cell) are scratch.
     """
+    origin, inv_h, dims = grid.origin, grid.inv_h, grid.dims
     k = int(math.ceil(reach * inv_h))
     lo0 = lo1 = lo2 = 1 << 30
     hi0 = hi1 = hi2 = -1
@@ -245,6 +352,7 @@ def flag_near(x, n, select, reach, origin, inv_h, dims, cells, tmp, flags, bit):
 
 @njit(inline="always")
 def _any_seed(seed, a0, a1, b0, b1, c0, c1, dims):
+    """Whether a cell of the box [a0, a1] x [b0, b1] x [c0, c1] (cell indices) is flagged in ``seed``."""
     for a in range(a0, a1 + 1):
         for b in range(b0, b1 + 1):
             base = (a * dims[1] + b) * dims[2]
@@ -255,30 +363,25 @@ def _any_seed(seed, a0, a1, b0, b1, c0, c1, dims):
 
 
 @pnjit()
-def classify(x, v, radius, mass, cooldown, calm, flags, n, origin, inv_h, dims, start, order, seed, reach, shell, r_max,
-             lo, hi, heavy_mass, calm_time,
-             tops, bottoms, column, surface_depth, n_isolated, split_offset, merge_offset, planar_ratio, merge_speed,
-             has_bucket, bucket_boxes, b_rot, b_trans, bucket_reach, surface, status, todo, work):  # fmt: skip
+def classify(lr, n, grid, seed, rule, columns, colliders, pose, surface, status, todo, work):
     """Classify every LR particle as boundary, neutral or mergeable.
 
-    A particle is *boundary* if (a) it has at most ``n_isolated`` neighbours within ``reach``
-    times its radius, (b) it is near the free surface: the mean direction to the neighbours
-    whose surface is within ``shell`` of its own, each weighted by the solid angle it covers,
-    has a length above ``split_offset`` (0 when material surrounds it, about 0.3 on a flat top
-    face; the solid angle makes a small particle next to big ones look surrounded, which the
-    plain centre of its neighbours does not) and it lies within ``surface_depth`` of the top or
-    the bottom of the material in its column (the bottom counts unless it is on the floor;
-    deeper inside, a mix of sizes can tilt that
-    direction without any free surface near; a particle two of its radii deeper than that may
-    merge whatever the direction), (c) its neighbourhood is flat (smallest / largest
-    eigenvalue of the neighbour covariance below ``planar_ratio``: a thin layer), or (d) it is
-    within ``bucket_reach`` of the bucket. The floor and the container walls continue the
-    material: neighbours are mirrored across a wall, so a particle resting on them is not a
-    surface particle. A non-boundary particle is *mergeable* if that length is below
-    ``merge_offset`` (hysteresis), it is slower than ``merge_speed`` and :func:`may_merge`
-    (calm for ``calm_time`` [s], no split cool-down); otherwise it is *neutral*. A particle that
-    neither :func:`may_split` (heavier than ``heavy_mass`` [kg], no merge cool-down) nor may
-    merge is neutral without being examined.
+    A particle is *boundary* if (a) it has at most ``rule.n_isolated`` neighbours within
+    ``rule.reach`` times its radius, (b) it is near the free surface: the mean direction to the
+    neighbours whose surface is within ``rule.shell`` of its own, each weighted by the solid
+    angle it covers, has a length above ``rule.split_offset`` (the solid angle makes a small
+    particle next to big ones look surrounded, which the plain centre of its neighbours does
+    not) and it lies within ``rule.surface_depth`` of the top or the bottom of the material in
+    its column (the bottom counts unless it is on the floor; deeper inside, a mix of sizes can
+    tilt that direction without any free surface near; a particle two of its radii deeper than
+    that may merge whatever the direction), (c) its neighbourhood is flat (a thin layer: the
+    smallest / largest eigenvalue of the neighbour covariance is below ``rule.planar_ratio``),
+    or (d) it is within ``rule.bucket_reach`` of the bucket. The floor and the container walls
+    continue the material: neighbours are mirrored across a wall, so a particle resting on them
+    is not a surface particle. A non-boundary particle is *mergeable* if that length is below
+    ``rule.merge_offset`` (hysteresis), it is slower than ``rule.merge_speed`` and
+    :func:`may_merge`; otherwise it is *neutral*. A particle that neither :func:`may_split` nor
+    may merge is neutral without being examined.
 
     Tests (a)-(c) depend only on the positions and radii around the particle, so they are
     recomputed only for particles whose neighbourhood holds a cell flagged in ``seed`` (a
@@ -287,40 +390,34 @@ def classify(x, v, radius, mass, cooldown, calm, flags, n, origin, inv_h, dims, 
     same as a full classification.
 
     Args:
-        x, v, radius, mass, cooldown, calm, flags: LR state (>= n rows).
-        origin, inv_h, dims, start, order: an LR grid sorted on ``x`` (any cell size; each
-            particle scans the cells its reach spans).
+        lr: the LR particles (>= n rows).
+        n: live particles.
+        grid: an LR grid sorted on ``lr.x`` (any cell size; each particle scans the cells its
+            reach spans).
         seed: (n_cells,) uint8, the changed cells (all ones for a full classification).
-        reach: neighbourhood radius in the particle's radii (it grows with merges, so a merged
-            particle sees as many neighbours as a base one). shell: surface gap of the
-            neighbours that count for (b) [m]. r_max: largest radius [m]. lo, hi: container
-            corners [m].
-        tops, bottoms: (nx, ny) extent of the material over square columns of side ``column``
-            [m] from the container corner ``lo`` (:func:`column_extent`).
-        surface_depth: [m], see (b).
-        n_isolated, split_offset, merge_offset, planar_ratio, merge_speed: thresholds.
-        has_bucket, bucket_boxes, b_rot, b_trans: the bucket. bucket_reach: [m].
+        rule: the thresholds.
+        columns: the extent of the material over its columns (:func:`column_extent`).
+        colliders: the container (its walls and floor mirror the neighbours) and the bucket.
+        pose: the bucket's pose.
         surface: in/out, (>= n,) float64: the offset of test (b), inf where (a) or (c) holds.
         status: output, (>= n,) int8: BOUNDARY, NEUTRAL or MERGEABLE.
-        todo, work: scratch, (>= n,) int8 and int64.
+        todo: scratch, (>= n,) int8.
+        work: scratch, (>= n,) int64.
 
     Returns:
         the number of particles whose tests (a)-(c) were recomputed.
     """
+    x, radius, mass, cooldown, calm, flags = lr.x, lr.radius, lr.mass, lr.cooldown, lr.calm, lr.flags
     # which particles need their tests (a)-(c) recomputed: listed first, then shared out evenly
     # (they cluster where something moved, which a split of the index range would not balance)
     for i in prange(n):
         todo[i] = 0
-        if not (may_merge(i, calm, cooldown, flags, calm_time) or may_split(i, mass, cooldown, flags, heavy_mass)):
+        if not (may_merge(i, calm, cooldown, flags, rule.calm_time) or may_split(i, mass, cooldown, flags,
+                                                                                   rule.heavy_mass)):
             # can neither split nor merge: not examined (its offset is recomputed when it can)
             surface[i] = math.nan
             continue
-        todo[i] = 1
-        box = _classify_box(i, radius, reach, r_max, shell)
-        a0, b0, c0 = cell_coords(x[i, 0] - box, x[i, 1] - box, x[i, 2] - box, origin, inv_h, dims)
-        a1, b1, c1 = cell_coords(x[i, 0] + box, x[i, 1] + box, x[i, 2] + box, origin, inv_h, dims)
-        if math.isnan(surface[i]) or _any_seed(seed, a0, a1, b0, b1, c0, c1, dims):
-            todo[i] = 2
+        todo[i] = 2 if _stale(i, x, radius, grid, seed, rule, surface) else 1
     examined = 0
     for i in range(n):
         if todo[i] == 2:
@@ -328,70 +425,64 @@ def classify(x, v, radius, mass, cooldown, calm, flags, n, origin, inv_h, dims, 
             examined += 1
     for k in prange(examined):
         i = work[k]
-        box = _classify_box(i, radius, reach, r_max, shell)
-        px = x[i, 0]
-        py = x[i, 1]
-        pz = x[i, 2]
-        a0, b0, c0 = cell_coords(px - box, py - box, pz - box, origin, inv_h, dims)
-        a1, b1, c1 = cell_coords(px + box, py + box, pz + box, origin, inv_h, dims)
-        surface[i] = _surface_offset(i, x, radius, px, py, pz, box, reach * radius[i], a0, a1, b0, b1, c0, c1, dims,
-                                     start, order, shell, lo, hi, n_isolated, planar_ratio)  # fmt: skip
+        surface[i] = _surface_offset(i, x, radius, grid, rule, colliders.lo, colliders.hi)
     for i in prange(n):
-        if todo[i] == 0:
-            status[i] = NEUTRAL
-            continue
-        px = x[i, 0]
-        py = x[i, 1]
-        pz = x[i, 2]
-        offset = surface[i]
-        ca = min(max(int((px - lo[0]) / column), 0), tops.shape[0] - 1)
-        cb = min(max(int((py - lo[1]) / column), 0), tops.shape[1] - 1)
-        inside = tops[ca, cb] - pz - radius[i]
-        if bottoms[ca, cb] > lo[2] + 0.5 * radius[i]:  # a column resting on the floor has no free bottom
-            inside = min(inside, pz - radius[i] - bottoms[ca, cb])
-        st = BOUNDARY
-        if offset <= split_offset or (inside > surface_depth and offset < math.inf):
-            st = NEUTRAL
-            speed = math.sqrt(v[i, 0] ** 2 + v[i, 1] ** 2 + v[i, 2] ** 2)
-            # hysteresis in depth as well: a merge raises the particle's top by up to a radius
-            deep = inside > surface_depth + 2.0 * radius[i]
-            if (offset < merge_offset or deep) and speed < merge_speed and may_merge(i, calm, cooldown, flags,
-                                                                                       calm_time):
-                st = MERGEABLE
-        if st != BOUNDARY and has_bucket:
-            phi, _, _, _ = rigid_sdf(px, py, pz, bucket_boxes, b_rot, b_trans, bucket_reach)
-            if phi < bucket_reach:
-                st = BOUNDARY
-        status[i] = st
+        status[i] = NEUTRAL if todo[i] == 0 else _status(i, lr, surface[i], rule, columns, colliders, pose)
     return examined
 
 
 @njit(inline="always")
-def _classify_box(i, radius, reach, r_max, shell):
+def _classify_box(i, radius, rule):
     """Half side [m] of the box around particle ``i`` that holds every neighbour its tests (a)-(c) see."""
-    return max(reach * radius[i] + max(r_max - radius[i], 0.0), radius[i] + r_max + shell)
+    return max(rule.reach * radius[i] + max(rule.r_max - radius[i], 0.0), radius[i] + rule.r_max + rule.shell)
 
 
-@njit(inline="always")
-def _surface_offset(i, x, radius, px, py, pz, box, reach_r, a0, a1, b0, b1, c0, c1, dims, start, order, shell, lo, hi,
-                    n_isolated, planar_ratio):  # fmt: skip
-    """Tests (a)-(c) of :func:`classify` for particle ``i``: its surface offset, or inf."""
-    wx = 0.0
-    wy = 0.0
-    wz = 0.0
-    wsum = 0.0
-    cnt = 0
-    mx = 0.0
-    my = 0.0
-    mz = 0.0
-    sxx = 0.0
-    syy = 0.0
-    szz = 0.0
-    sxy = 0.0
-    sxz = 0.0
-    syz = 0.0
-    # bit 0: the neighbours themselves; bits 1-5: their mirrors in the walls x-, x+, y-, y+ and
-    # the floor (no ceiling) within the box; the mirrors come from the same cells
+@njit()
+def _stale(i, x, radius, grid, seed, rule, surface):
+    """Whether the tests (a)-(c) of particle ``i`` must be recomputed: never examined, or a seed in its box."""
+    box = _classify_box(i, radius, rule)
+    a0, b0, c0 = cell_coords(x[i, 0] - box, x[i, 1] - box, x[i, 2] - box, grid.origin, grid.inv_h, grid.dims)
+    a1, b1, c1 = cell_coords(x[i, 0] + box, x[i, 1] + box, x[i, 2] + box, grid.origin, grid.inv_h, grid.dims)
+    return math.isnan(surface[i]) or _any_seed(seed, a0, a1, b0, b1, c0, c1, grid.dims)
+
+
+@njit()
+def _status(i, lr, offset, rule, columns, colliders, pose):
+    """Status of an examined particle ``i`` from its surface ``offset``, its column's depth and the bucket."""
+    x, radius, lo = lr.x, lr.radius, colliders.lo
+    tops, bottoms = columns.tops, columns.bottoms
+    px = x[i, 0]
+    py = x[i, 1]
+    pz = x[i, 2]
+    ca = min(max(int((px - lo[0]) / columns.side), 0), tops.shape[0] - 1)
+    cb = min(max(int((py - lo[1]) / columns.side), 0), tops.shape[1] - 1)
+    inside = tops[ca, cb] - pz - radius[i]
+    if bottoms[ca, cb] > lo[2] + 0.5 * radius[i]:  # a column resting on the floor has no free bottom
+        inside = min(inside, pz - radius[i] - bottoms[ca, cb])
+    st = BOUNDARY
+    if offset <= rule.split_offset or (inside > rule.surface_depth and offset < math.inf):
+        st = NEUTRAL
+        speed = math.sqrt(lr.v[i, 0] ** 2 + lr.v[i, 1] ** 2 + lr.v[i, 2] ** 2)
+        # hysteresis in depth as well: a merge raises the particle's top by up to a radius
+        deep = inside > rule.surface_depth + 2.0 * radius[i]
+        if (offset < rule.merge_offset or deep) and speed < rule.merge_speed and may_merge(
+            i, lr.calm, lr.cooldown, lr.flags, rule.calm_time
+        ):
+            st = MERGEABLE
+    if st != BOUNDARY and colliders.has_bucket:
+        phi, _, _, _ = rigid_sdf(px, py, pz, colliders.bucket_boxes, pose.rot, pose.trans, rule.bucket_reach)
+        if phi < rule.bucket_reach:
+            st = BOUNDARY
+    return st
+
+
+@njit()
+def _wall_images(px, py, pz, box, lo, hi):
+    """The images of the neighbours within ``box`` [m] of a point, as bits.
+
+    Bit 0: the neighbours themselves; bits 1-5: their mirrors in the walls x-, x+, y-, y+ and the
+    floor (no ceiling) of the container ``lo``, ``hi`` [m], where that wall is within the box.
+    """
     images = 1
     for image in range(1, 6):
         axis = (image - 1) // 2
@@ -399,6 +490,44 @@ def _surface_offset(i, x, radius, px, py, pz, box, reach_r, a0, a1, b0, b1, c0, 
         p_axis = px if axis == 0 else (py if axis == 1 else pz)
         if abs(p_axis - wall) <= box:
             images |= 1 << image
+    return images
+
+
+@njit()
+def _mirrored(image, xj, yj, zj, px, py, pz, lo, hi):
+    """Offset [m] from (px, py, pz) to the mirror ``image`` of (xj, yj, zj): 1-4 walls x-, x+, y-, y+; 5 floor."""
+    dx = xj - px
+    dy = yj - py
+    dz = zj - pz
+    if image == 1:
+        dx = 2.0 * lo[0] - xj - px
+    elif image == 2:
+        dx = 2.0 * hi[0] - xj - px
+    elif image == 3:
+        dy = 2.0 * lo[1] - yj - py
+    elif image == 4:
+        dy = 2.0 * hi[1] - yj - py
+    else:
+        dz = 2.0 * lo[2] - zj - pz
+    return dx, dy, dz
+
+
+@njit(inline="always")
+def _surface_offset(i, x, radius, grid, rule, lo, hi):
+    """Tests (a)-(c) of :func:`classify` for particle ``i``: its surface offset, or inf."""
+    dims, start, order, shell = grid.dims, grid.start, grid.order, rule.shell
+    box = _classify_box(i, radius, rule)
+    reach_r = rule.reach * radius[i]
+    px = x[i, 0]
+    py = x[i, 1]
+    pz = x[i, 2]
+    a0, b0, c0 = cell_coords(px - box, py - box, pz - box, grid.origin, grid.inv_h, dims)
+    a1, b1, c1 = cell_coords(px + box, py + box, pz + box, grid.origin, grid.inv_h, dims)
+    wx = wy = wz = wsum = 0.0  # solid-angle weighted directions to the neighbours of test (b)
+    cnt = 0  # neighbours of tests (a) and (c), their mean and second moments
+    mx = my = mz = 0.0
+    sxx = syy = szz = sxy = sxz = syz = 0.0
+    images = _wall_images(px, py, pz, box, lo, hi)  # the mirrors come from the same cells
     ri = radius[i]
     for a in range(a0, a1 + 1):
         for b in range(b0, b1 + 1):
@@ -427,19 +556,7 @@ def _surface_offset(i, x, radius, px, py, pz, box, reach_r, a0, a1, b0, b1, c0, 
                     elif not (images >> image) & 1:
                         continue
                     else:
-                        dx = xj - px
-                        dy = yj - py
-                        dz = zj - pz
-                        if image == 1:
-                            dx = 2.0 * lo[0] - xj - px
-                        elif image == 2:
-                            dx = 2.0 * hi[0] - xj - px
-                        elif image == 3:
-                            dy = 2.0 * lo[1] - yj - py
-                        elif image == 4:
-                            dy = 2.0 * hi[1] - yj - py
-                        else:
-                            dz = 2.0 * lo[2] - zj - pz
+                        dx, dy, dz = _mirrored(image, xj, yj, zj, px, py, pz, lo, hi)
                     d2 = dx * dx + dy * dy + dz * dz
                     if d2 >= near2 and d2 >= lim2:  # the usual case: too far for either test
                         continue
@@ -463,7 +580,7 @@ def _surface_offset(i, x, radius, px, py, pz, box, reach_r, a0, a1, b0, b1, c0, 
                     sxy += dx * dy
                     sxz += dx * dz
                     syz += dy * dz
-    if cnt <= n_isolated:
+    if cnt <= rule.n_isolated:
         return math.inf
     inv = 1.0 / cnt
     mx *= inv
@@ -471,7 +588,7 @@ def _surface_offset(i, x, radius, px, py, pz, box, reach_r, a0, a1, b0, b1, c0, 
     mz *= inv
     ratio = _smallest_eigen_ratio(sxx * inv - mx * mx, syy * inv - my * my, szz * inv - mz * mz,
                                   sxy * inv - mx * my, sxz * inv - mx * mz, syz * inv - my * mz)  # fmt: skip
-    if ratio < planar_ratio:
+    if ratio < rule.planar_ratio:
         return math.inf
     return math.sqrt(wx * wx + wy * wy + wz * wz) / wsum if wsum > 0.0 else 1.0
 
@@ -530,21 +647,24 @@ def _graded(i, j, x, mass, radius, n, nbr, count, grade):
 
 
 @njit()
-def pair_for_merge(x, v, mass, radius, n, status, nbr, count, max_mass, rel_speed, room, partner, grade):
+def pair_for_merge(lr, n, status, neighbors, max_mass, rel_speed, room, partner, grade):
     """Greedy, deterministic pairing of mergeable neighbours; returns the number of pairs.
 
     Particles are visited in index order; each takes its nearest still-free mergeable
-    neighbour whose combined mass stays within ``max_mass``, whose velocity differs by less
-    than ``rel_speed``, and for which the merged sphere (radius cbrt(r_i^3 + r_j^3) at the
+    neighbour whose combined mass stays within ``max_mass`` [kg], whose velocity differs by less
+    than ``rel_speed`` [m/s], and for which the merged sphere (radius cbrt(r_i^3 + r_j^3) at the
     centre of mass) overlaps no other neighbour of the pair by more than ``room`` [m] (``inf``:
     not checked). Both must be calm around: a neighbour closing in on either faster than
     ``rel_speed`` (a grain about to land) would meet the merged sphere elsewhere than the old
     pair, and the merge would change that collision. With ``grade`` > 0 the merged mass must
     also be at most ``grade`` times that of every other particle touching either (within 1.1
-    times the contact distance).
+    times the contact distance). ``status`` (>= n,) is the :func:`classify` result and
+    ``neighbors`` the LR neighbour lists.
     ``partner`` (>= n,) int64 gets the partner index or -1; the lower index of a pair keeps
     the merged particle.
     """
+    x, v, mass, radius = lr.x, lr.v, lr.mass, lr.radius
+    nbr, count = neighbors.nbr, neighbors.count
     for i in range(n):
         partner[i] = -1
     pairs = 0
@@ -580,17 +700,21 @@ def pair_for_merge(x, v, mass, radius, n, status, nbr, count, max_mass, rel_spee
 
 
 @njit()
-def _gather_touching(i, j, x, radius, nbr, nbr_count, held_count, held_row, held_dist, dead, second_child, cand,
-                     touched, load, listed):  # fmt: skip
+def _gather_touching(i, j, x, radius, neighbors, held, scratch):
     """Neighbours of ``i`` (and ``j`` if >= 0), before they change: returns their count.
 
-    ``cand`` gets each distinct live neighbour row once (list and held neighbours, and the
-    appended children of neighbours split in this pass), ``touched`` whether it touches ``i``
-    or ``j`` now (centre distance below its rest distance times 1 + TOUCH_TOLERANCE) and
-    ``load`` its largest compression (rest distance minus centre distance, >= 0) [m]: the
-    overlap by which the contact carries its share of the weight. ``listed`` (capacity,) bool
-    marks the rows already in ``cand``; it is all False on entry and again on return.
+    ``scratch.cand`` gets each distinct live neighbour row once (list and held neighbours, and
+    the appended children of neighbours split in this pass), ``scratch.touched`` whether it
+    touches ``i`` or ``j`` now (centre distance below its rest distance times 1 +
+    TOUCH_TOLERANCE) and ``scratch.load`` its largest compression (rest distance minus centre
+    distance, >= 0) [m]: the overlap by which the contact carries its share of the weight.
+    ``scratch.listed`` marks the rows already in ``cand``; it is all False on entry and again
+    on return.
     """
+    nbr, nbr_count = neighbors.nbr, neighbors.count
+    held_count, held_row = held.count, held.row
+    dead, second_child, cand, touched, load, listed = (scratch.dead, scratch.second_child, scratch.cand,
+                                                       scratch.touched, scratch.load, scratch.listed)  # fmt: skip
     m = 0
     cap = nbr.shape[1]
     for side in range(2):
@@ -609,7 +733,7 @@ def _gather_touching(i, j, x, radius, nbr, nbr_count, held_count, held_row, held
                 press = 0.0
                 for q in (i, j):
                     if q >= 0:
-                        rest = rest_distance(q, k, radius, held_count, held_row, held_dist)
+                        rest = rest_distance(q, k, radius, held)
                         d = distance(x, q, k)
                         if d < rest * (1.0 + TOUCH_TOLERANCE):
                             hit = True
@@ -624,33 +748,56 @@ def _gather_touching(i, j, x, radius, nbr, nbr_count, held_count, held_row, held
 
 
 @njit()
-def _hold_around(c, x, radius, m, cand, touched, load, held_count, held_row, held_dist):
+def _take_over(i, j, x, radius, neighbors, held, held_wall, colliders, scratch):
+    """Before ``i`` (and ``j`` if >= 0) change: note what they touch, then end their holds.
+
+    Returns the number of neighbours noted by :func:`_gather_touching`; ``scratch.wall_touched``
+    and ``scratch.wall_load`` get the static colliders they touch (:func:`~sim.kernels.held.wall_touch`).
+    """
+    m_near = _gather_touching(i, j, x, radius, neighbors, held, scratch)
+    scratch.wall_touched[:] = False
+    scratch.wall_load[:] = 0.0
+    for q in (i, j):
+        if q >= 0:
+            wall_touch(q, x, radius, held_wall, colliders, scratch.wall_touched, scratch.wall_load)
+    for q in (i, j):
+        if q >= 0:
+            forget_held(q, held)
+    return m_near
+
+
+@njit()
+def _hold_around(c, x, radius, m, scratch, held):
     """Hold every contact of the new particle ``c`` that overlaps or that touched the old one.
 
-    A contact that touched keeps its compression (``load``): its rest distance is the centre
-    distance plus it, so it goes on carrying the same weight. Returns the number of contacts
-    that found no free slot (they are solved as ordinary ones).
+    The ``m`` neighbours are those :func:`_gather_touching` noted in ``scratch``. A contact that
+    touched keeps its compression (``scratch.load``): its rest distance is the centre distance
+    plus it, so it goes on carrying the same weight. Returns the number of contacts that found
+    no free slot (they are solved as ordinary ones).
     """
+    cand, touched, load = scratch.cand, scratch.touched, scratch.load
     lost = 0
     for t in range(m):
         k = cand[t]
         d = distance(x, c, k)
         if d < radius[c] + radius[k] or touched[t]:
-            if not hold(c, k, d + load[t] if touched[t] else d, held_count, held_row, held_dist):
+            if not hold(c, k, d + load[t] if touched[t] else d, held):
                 lost += 1
     return lost
 
 
 @njit()
-def _hold_new_overlaps(c, x, radius, origin, inv_h, dims, start, order, search, dead, second_child, held_count,
-                       held_row, held_dist):  # fmt: skip
-    """Hold every overlap of the new particle ``c`` not held yet, found in the adaptivity grid.
+def _hold_new_overlaps(c, x, radius, grid, search, scratch, held):
+    """Hold every overlap of the new particle ``c`` not held yet, found in the adaptivity ``grid``.
 
     The grid was sorted at the start of the pass, so the cells within ``search`` [m] of ``c``
     hold every particle that can overlap it when ``search`` is at least r_c plus the largest
     radius plus the farthest any particle moved since the sort. Children appended in this pass
-    are reached through ``second_child``. Returns the number of overlaps that found no free slot.
+    are reached through ``scratch.second_child``; rows ``scratch.dead`` are skipped. Returns the
+    number of overlaps that found no free slot.
     """
+    origin, inv_h, dims, start, order = grid.origin, grid.inv_h, grid.dims, grid.start, grid.order
+    dead, second_child = scratch.dead, scratch.second_child
     lost = 0
     a0, b0, c0 = cell_coords(x[c, 0] - search, x[c, 1] - search, x[c, 2] - search, origin, inv_h, dims)
     a1, b1, c1 = cell_coords(x[c, 0] + search, x[c, 1] + search, x[c, 2] + search, origin, inv_h, dims)
@@ -664,47 +811,86 @@ def _hold_new_overlaps(c, x, radius, origin, inv_h, dims, start, order, search, 
                     if k < 0 or k == c or dead[k]:
                         continue
                     d = distance(x, c, k)
-                    if d < radius[c] + radius[k] and held_slot(c, k, held_count, held_row) < 0:
-                        if not hold(c, k, d, held_count, held_row, held_dist):
+                    if d < radius[c] + radius[k] and held_slot(c, k, held.count, held.row) < 0:
+                        if not hold(c, k, d, held):
                             lost += 1
     return lost
 
 
 @njit()
-def hold_pushed(x, radius, n, pushed, origin, inv_h, dims, start, order, search, dead, second_child, held_count,
-                held_row, held_dist):  # fmt: skip
+def hold_pushed(x, radius, n, pushed, grid, search, scratch, held):
     """Hold the new overlaps of every particle flagged in ``pushed`` (out of a collider).
 
-    Returns the number of overlaps that found no free slot.
+    See :func:`_hold_new_overlaps` for ``grid``, ``search`` [m] and ``scratch``. Returns the
+    number of overlaps that found no free slot.
     """
     lost = 0
     for c in range(n):
         if pushed[c]:
-            lost += _hold_new_overlaps(c, x, radius, origin, inv_h, dims, start, order, search, dead, second_child,
-                                       held_count, held_row, held_dist)  # fmt: skip
+            lost += _hold_new_overlaps(c, x, radius, grid, search, scratch, held)
     return lost
 
 
 @njit()
-def merge_pairs(x, v, v_held, mass, inv_mass, radius, level, cooldown, flags, n, partner, base_mass, cooldown_time,
-                nbr, nbr_count, held_count, held_row, held_dist, held_wall, lo, hi, obstacles, origin, inv_h, dims,
-                start, order, search, dead, second_child, cand, touched, load, listed, wall_touched,
-                wall_load, removed, moved):  # fmt: skip
+def _merge_into(i, j, lr, base_mass, cooldown_time):
+    """Merge particle ``j`` into ``i`` (paper Eq. 1); returns how far i's centre moved [m].
+
+    ``i`` takes the summed mass, the volume-summed radius, the centre of mass and the momentum
+    average of both velocities; its cool-down restarts and it is no longer a split child.
+    """
+    x, v, v_held, mass = lr.x, lr.v, lr.v_held, lr.mass
+    m1 = mass[i]
+    m2 = mass[j]
+    m = m1 + m2
+    shift = 0.0
+    for a in range(3):
+        com = (m1 * x[i, a] + m2 * x[j, a]) / m
+        shift += (com - x[i, a]) ** 2
+        x[i, a] = com
+        v[i, a] = (m1 * v[i, a] + m2 * v[j, a]) / m
+        v_held[i, a] = (m1 * v_held[i, a] + m2 * v_held[j, a]) / m
+    mass[i] = m
+    lr.inv_mass[i] = 1.0 / m
+    lr.radius[i] = (lr.radius[i] ** 3 + lr.radius[j] ** 3) ** (1.0 / 3.0)
+    lr.level[i] = np.int8(round(math.log2(m / base_mass)))
+    lr.cooldown[i] = cooldown_time
+    lr.flags[i] &= ~FLAG_SPLIT
+    return math.sqrt(shift)
+
+
+@njit()
+def merge_pairs(lr, n, partner, base_mass, cooldown_time, neighbors, held, held_wall, colliders, grid, search,
+                scratch, removed, moved):  # fmt: skip
     """Merge each pair (paper Eq. 1) into its lower index; returns (removed rows, unheld contacts).
 
     m = m1 + m2; v = (m1 v1 + m2 v2) / m (also for the held-back velocity); r = cbrt(r1^3 + r2^3);
     x = centre of mass. Every contact of the merged particle that overlaps, or whose neighbour
     touched one of the pair, is held at its distance (``sim.kernels.held``), and so is its
     distance to a wall, the floor or an obstacle one of the pair touched: nothing around it
-    moves. The higher index is marked ``dead`` and listed in ``removed`` (ascending) for
+    moves. The higher index is marked ``scratch.dead`` and listed in ``removed`` (ascending) for
     compaction (after the caller's collider push-out); the merged particle's cool-down restarts.
-    ``second_child`` names the children appended by this pass's splits; ``cand``, ``touched``,
-    ``load``, ``listed``, ``wall_touched`` and ``wall_load`` are scratch.
 
     The new overlaps of a merged particle c are searched in the grid (sorted before the pass)
     within r_c + the largest radius + how far any particle moved since the sort: ``moved`` [m]
     (by the splits) at first, then also by the merges so far; never beyond ``search`` [m].
+
+    Args:
+        lr: the LR particles (rewritten).
+        n: live particles.
+        partner: (>= n,) int64, :func:`pair_for_merge`'s pairing.
+        base_mass: mass of a base particle [kg] (sets the level).
+        cooldown_time: cool-down of a merged particle [s].
+        neighbors: the LR neighbour lists of the particles before the pass's splits.
+        held: the held contacts (updated).
+        held_wall: held collider distances [m], (>= n, 6) (updated).
+        colliders: the container and obstacles.
+        grid: the adaptivity grid, sorted at the start of the pass.
+        search: the largest reach of the overlap search [m].
+        scratch: the pass's bookkeeping; ``second_child`` names the children of its splits.
+        removed: output, (>= n,) int64: the removed rows, ascending.
+        moved: how far the splits moved any particle [m].
     """
+    x, radius = lr.x, lr.radius
     r_max = 0.0
     for i in range(n):
         r_max = max(r_max, radius[i])
@@ -714,39 +900,16 @@ def merge_pairs(x, v, v_held, mass, inv_mass, radius, level, cooldown, flags, n,
         j = partner[i]
         if j < 0 or j < i:
             continue
-        m_near = _gather_touching(i, j, x, radius, nbr, nbr_count, held_count, held_row, held_dist, dead,
-                                  second_child, cand, touched, load, listed)  # fmt: skip
-        wall_touched[:] = False
-        wall_load[:] = 0.0
-        wall_touch(i, x, radius, held_wall, lo, hi, obstacles, wall_touched, wall_load)
-        wall_touch(j, x, radius, held_wall, lo, hi, obstacles, wall_touched, wall_load)
-        forget_held(i, held_count, held_row, held_dist)
-        forget_held(j, held_count, held_row, held_dist)
+        m_near = _take_over(i, j, x, radius, neighbors, held, held_wall, colliders, scratch)
         held_wall[j, :] = 0.0
-        m1 = mass[i]
-        m2 = mass[j]
-        m = m1 + m2
-        shift = 0.0
-        for a in range(3):
-            com = (m1 * x[i, a] + m2 * x[j, a]) / m
-            shift += (com - x[i, a]) ** 2
-            x[i, a] = com
-            v[i, a] = (m1 * v[i, a] + m2 * v[j, a]) / m
-            v_held[i, a] = (m1 * v_held[i, a] + m2 * v_held[j, a]) / m
-        mass[i] = m
-        inv_mass[i] = 1.0 / m
-        radius[i] = (radius[i] ** 3 + radius[j] ** 3) ** (1.0 / 3.0)
-        level[i] = np.int8(round(math.log2(m / base_mass)))
-        cooldown[i] = cooldown_time
-        flags[i] &= ~FLAG_SPLIT
-        dead[j] = True
-        lost += _hold_around(i, x, radius, m_near, cand, touched, load, held_count, held_row, held_dist)
-        moved = max(moved, math.sqrt(shift))
+        shift = _merge_into(i, j, lr, base_mass, cooldown_time)
+        scratch.dead[j] = True
+        lost += _hold_around(i, x, radius, m_near, scratch, held)
+        moved = max(moved, shift)
         r_max = max(r_max, radius[i])
         reach = min(search, radius[i] + r_max + moved)
-        lost += _hold_new_overlaps(i, x, radius, origin, inv_h, dims, start, order, reach, dead, second_child,
-                                   held_count, held_row, held_dist)  # fmt: skip
-        hold_walls(i, x, radius, held_wall, lo, hi, obstacles, wall_touched, wall_load)
+        lost += _hold_new_overlaps(i, x, radius, grid, reach, scratch, held)
+        hold_walls(i, x, radius, held_wall, colliders, scratch.wall_touched, scratch.wall_load)
         removed[k] = j
         k += 1
     removed[:k].sort()
@@ -754,12 +917,14 @@ def merge_pairs(x, v, v_held, mass, inv_mass, radius, level, cooldown, flags, n,
 
 
 @njit()
-def compact(arrays3, arrays1, flags, level, held_count, held_row, held_dist, held_wall, n, removed, k):
+def compact(arrays3, arrays1, flags, level, held, held_wall, n, removed, k):
     """Remove rows ``removed[:k]`` (ascending) by moving the last live rows in; returns the new n.
 
-    ``arrays3`` is a tuple of (capacity, 3) arrays, ``arrays1`` of (capacity,) float arrays.
-    Removed rows must hold no contacts; a moved row's held partners learn its new row.
+    ``arrays3`` is a tuple of (capacity, 3) arrays, ``arrays1`` of (capacity,) float arrays;
+    ``flags`` and ``level`` are the int arrays, ``held`` and ``held_wall`` [m] (capacity, 6)
+    the holds. Removed rows must hold no contacts; a moved row's held partners learn its new row.
     """
+    held_count, held_row, held_dist = held.count, held.row, held.dist
     for t in range(k - 1, -1, -1):
         r = removed[t]
         last = n - 1
@@ -785,24 +950,50 @@ def compact(arrays3, arrays1, flags, level, held_count, held_row, held_dist, hel
 
 
 @njit()
-def split_candidates(status, mass, cooldown, flags, n, base_mass, out):
+def split_candidates(status, lr, n, base_mass, out):
     """Mark in ``out`` (>= n,) bool the boundary particles that split now; returns their number.
 
     A particle splits when its ``status`` is ``BOUNDARY`` and it :func:`may_split` (at least
-    ``SPLIT_MASSES`` base masses, no merge cool-down).
+    ``SPLIT_MASSES`` base masses of ``base_mass`` [kg], no merge cool-down).
     """
     k = 0
     for i in range(n):
-        out[i] = status[i] == BOUNDARY and may_split(i, mass, cooldown, flags, SPLIT_MASSES * base_mass)
+        out[i] = status[i] == BOUNDARY and may_split(i, lr.mass, lr.cooldown, lr.flags, SPLIT_MASSES * base_mass)
         k += out[i]
     return k
 
 
 @njit()
-def split_particles(x, v, v_held, mass, inv_mass, radius, level, cooldown, flags, n, splitting, base_mass,
-                    directions, cooldown_time, capacity, nbr, nbr_count, held_count, held_row, held_dist,
-                    held_wall, lo, hi, obstacles, origin, inv_h, dims, start, order, search, dead, second_child, cand,
-                    touched, load, listed, wall_touched, wall_load):  # fmt: skip
+def _split_into(i, c, lr, direction, base_mass, cooldown_time):
+    """Split particle ``i`` into itself and the new row ``c`` (paper Eq. 2, see :func:`split_particles`).
+
+    The children touch along the unit vector ``direction`` (3,) about the parent's centre of mass.
+    """
+    x, v, v_held, mass, radius = lr.x, lr.v, lr.v_held, lr.mass, lr.radius
+    m = mass[i]
+    k = math.floor(m / base_mass + 1e-6)  # whole base masses
+    m_c = 0.5 * m if k % 2 == 0 else (k // 2) * base_mass  # the appended child
+    m_i = m - m_c
+    r_i = radius[i] * (m_i / m) ** (1.0 / 3.0)
+    r_c = radius[i] * (m_c / m) ** (1.0 / 3.0)
+    for a in range(3):
+        span = (r_i + r_c) * direction[a]
+        x[c, a] = x[i, a] - (m_i / m) * span
+        x[i, a] = x[i, a] + (m_c / m) * span
+        v[c, a] = v[i, a]
+        v_held[c, a] = v_held[i, a]
+    for idx, m_child, r_child in ((i, m_i, r_i), (c, m_c, r_c)):
+        mass[idx] = m_child
+        lr.inv_mass[idx] = 1.0 / m_child
+        radius[idx] = r_child
+        lr.level[idx] = np.int8(max(round(math.log2(m_child / base_mass)), 0))
+        lr.cooldown[idx] = cooldown_time
+        lr.flags[idx] = lr.flags[i] | FLAG_SPLIT
+
+
+@njit()
+def split_particles(lr, n, splitting, base_mass, directions, cooldown_time, capacity, neighbors, held, held_wall,
+                    colliders, grid, search, scratch):  # fmt: skip
     """Split every particle marked in ``splitting`` (:func:`split_candidates`) in two (paper Eq. 2).
 
     A particle of k base masses (merges add whole base masses) splits into floor(k / 2) and
@@ -812,14 +1003,33 @@ def split_particles(x, v, v_held, mass, inv_mass, radius, level, cooldown, flags
     (r_child^3 / r^3 = m_child / m); both children get the parent's velocity (momentum and
     kinetic energy conserved) and touch, placed along the unit vector ``directions[i]`` drawn by
     the caller about the parent's centre, which stays their centre of mass. The second child is
-    appended (``second_child[i]`` names it); both restart their
-    cool-down. Each child holds every contact that overlaps or whose neighbour touched the
-    parent, and its distance to every wall, floor or obstacle the parent touched
-    (``sim.kernels.held``). Rows marked ``dead`` are skipped as neighbours.
+    appended (``scratch.second_child[i]`` names it); both restart their cool-down. Each child
+    holds every contact that overlaps or whose neighbour touched the parent, and its distance to
+    every wall, floor or obstacle the parent touched (``sim.kernels.held``). Rows marked
+    ``scratch.dead`` are skipped as neighbours.
 
-    Returns (new live count, unheld contacts), or (-1, 0) with nothing written if the children
-    would not fit in ``capacity``.
+    Args:
+        lr: the LR particles (rewritten; children appended from row n).
+        n: live particles.
+        splitting: (>= n,) bool, the particles to split.
+        base_mass: mass of a base particle [kg].
+        directions: (>= n, 3) unit vectors, the children's axis per parent.
+        cooldown_time: cool-down of a split child [s].
+        capacity: rows available in ``lr``.
+        neighbors: the LR neighbour lists.
+        held: the held contacts (updated).
+        held_wall: held collider distances [m], (capacity, 6) (updated).
+        colliders: the container and obstacles.
+        grid: the adaptivity grid, sorted at the start of the pass.
+        search: reach of the overlap search [m].
+        scratch: the pass's bookkeeping.
+
+    Returns:
+        (new live count, unheld contacts), or (-1, 0) with nothing written if the children
+        would not fit in ``capacity``.
     """
+    x, radius = lr.x, lr.radius
+    dead, second_child = scratch.dead, scratch.second_child
     need = 0
     for i in range(n):
         if splitting[i] and not dead[i]:
@@ -831,42 +1041,18 @@ def split_particles(x, v, v_held, mass, inv_mass, radius, level, cooldown, flags
     for i in range(n):
         if not splitting[i] or dead[i]:
             continue
-        m_near = _gather_touching(i, -1, x, radius, nbr, nbr_count, held_count, held_row, held_dist, dead,
-                                  second_child, cand, touched, load, listed)  # fmt: skip
-        wall_touched[:] = False
-        wall_load[:] = 0.0
-        wall_touch(i, x, radius, held_wall, lo, hi, obstacles, wall_touched, wall_load)
-        forget_held(i, held_count, held_row, held_dist)
-        m = mass[i]
-        k = math.floor(m / base_mass + 1e-6)  # whole base masses
-        m_c = 0.5 * m if k % 2 == 0 else (k // 2) * base_mass  # the appended child
-        m_i = m - m_c
-        r_i = radius[i] * (m_i / m) ** (1.0 / 3.0)
-        r_c = radius[i] * (m_c / m) ** (1.0 / 3.0)
+        m_near = _take_over(i, -1, x, radius, neighbors, held, held_wall, colliders, scratch)
         c = m_new
-        for a in range(3):
-            span = (r_i + r_c) * directions[i, a]
-            x[c, a] = x[i, a] - (m_i / m) * span
-            x[i, a] = x[i, a] + (m_c / m) * span
-            v[c, a] = v[i, a]
-            v_held[c, a] = v_held[i, a]
-        for idx, m_child, r_child in ((i, m_i, r_i), (c, m_c, r_c)):
-            mass[idx] = m_child
-            inv_mass[idx] = 1.0 / m_child
-            radius[idx] = r_child
-            level[idx] = np.int8(max(round(math.log2(m_child / base_mass)), 0))
-            cooldown[idx] = cooldown_time
-            flags[idx] = flags[i] | FLAG_SPLIT
-        held_count[c] = 0
+        _split_into(i, c, lr, directions[i], base_mass, cooldown_time)
+        held.count[c] = 0
         dead[c] = False
         second_child[c] = -1
         second_child[i] = c
-        lost += _hold_around(i, x, radius, m_near, cand, touched, load, held_count, held_row, held_dist)
-        lost += _hold_around(c, x, radius, m_near, cand, touched, load, held_count, held_row, held_dist)
+        lost += _hold_around(i, x, radius, m_near, scratch, held)
+        lost += _hold_around(c, x, radius, m_near, scratch, held)
         for child in (i, c):
-            lost += _hold_new_overlaps(child, x, radius, origin, inv_h, dims, start, order, search, dead, second_child,
-                                       held_count, held_row, held_dist)  # fmt: skip
-        hold_walls(i, x, radius, held_wall, lo, hi, obstacles, wall_touched, wall_load)
-        hold_walls(c, x, radius, held_wall, lo, hi, obstacles, wall_touched, wall_load)
+            lost += _hold_new_overlaps(child, x, radius, grid, search, scratch, held)
+        hold_walls(i, x, radius, held_wall, colliders, scratch.wall_touched, scratch.wall_load)
+        hold_walls(c, x, radius, held_wall, colliders, scratch.wall_touched, scratch.wall_load)
         m_new += 1
     return m_new, lost

@@ -17,9 +17,12 @@ x+, y-, y+, 4 the floor, 5 the obstacles) is a distance the particle keeps from 
 where it exceeds its radius, so a merged particle whose lower half rested on the floor does not
 drop onto it. (Overlaps with colliders are not held: changed particles are pushed out.)
 
-Per particle up to ``HELD_SLOTS`` entries (row, rest distance [m]), kept symmetric: i holds
-(j, d) exactly when j holds (i, d). Rows are renumbered when particles are reordered
-(:func:`permute_held`) or removed (``sim.kernels.adaptivity.compact``).
+The held contacts are a :class:`~sim.kernels.groups.Held` group: per particle up to
+``HELD_SLOTS`` entries (row, rest distance [m]), kept symmetric: i holds (j, d) exactly when j
+holds (i, d). Rows are renumbered when particles are reordered (:func:`permute_held`) or
+removed (``sim.kernels.adaptivity.compact``). Collider distances are measured against the
+container and obstacles of a :class:`~sim.kernels.groups.Colliders` group (its bucket is not
+held).
 """
 
 import math
@@ -40,7 +43,7 @@ SQUEEZE_TOLERANCE = 0.1
 
 @njit(inline="always")
 def held_slot(i, j, count, row):
-    """Slot of ``j`` among the held contacts of ``i``, or -1."""
+    """Slot of ``j`` among the held contacts of ``i`` (``count``, ``row`` of a Held group), or -1."""
     for s in range(count[i]):
         if row[i, s] == j:
             return s
@@ -48,10 +51,10 @@ def held_slot(i, j, count, row):
 
 
 @njit(inline="always")
-def rest_distance(i, j, radius, count, row, dist):
-    """Rest distance of the contact i-j [m]: the held one, or r_i + r_j."""
-    s = held_slot(i, j, count, row)
-    return dist[i, s] if s >= 0 else radius[i] + radius[j]
+def rest_distance(i, j, radius, held):
+    """Rest distance of the contact i-j [m]: the one ``held``, or r_i + r_j."""
+    s = held_slot(i, j, held.count, held.row)
+    return held.dist[i, s] if s >= 0 else radius[i] + radius[j]
 
 
 @njit(inline="always")
@@ -62,6 +65,7 @@ def awake(v, i):
 
 @njit()
 def _drop(i, s, count, row, dist):
+    """Remove entry ``s`` of particle ``i`` (its side only), keeping the order of the others."""
     for t in range(s, count[i] - 1):
         row[i, t] = row[i, t + 1]
         dist[i, t] = dist[i, t + 1]
@@ -69,8 +73,9 @@ def _drop(i, s, count, row, dist):
 
 
 @njit()
-def forget_held(i, count, row, dist):
+def forget_held(i, held):
     """End every held contact of particle ``i``, on both sides."""
+    count, row, dist = held.count, held.row, held.dist
     for s in range(count[i]):
         k = row[i, s]
         t = held_slot(k, i, count, row)
@@ -80,8 +85,9 @@ def forget_held(i, count, row, dist):
 
 
 @njit()
-def hold(i, k, d, count, row, dist):
-    """Hold the contact i-k at centre distance ``d`` [m]; False if either has no free slot."""
+def hold(i, k, d, held):
+    """Hold the contact i-k at centre distance ``d`` [m] on both sides; False if either has no free slot."""
+    count, row, dist = held.count, held.row, held.dist
     slots = row.shape[1]
     if count[i] >= slots or count[k] >= slots:
         return False
@@ -101,31 +107,32 @@ def distance(x, i, k):
 
 
 @pnjit()
-def update_held(x, v, radius, n, count, row, dist):
+def update_held(x, v, radius, n, held):
     """Once per pass: held overlaps follow their centres apart, finished holds end.
 
     An overlap (rest distance below r_i + r_j) takes max(rest, min(d, r_i + r_j)) and ends at
-    r_i + r_j, unless both particles sleep: a resting pair keeps the slack it crept into
-    (tightening it would push a sleeping particle awake, with the energy of that push, where
-    without the pass it sleeps on).
+    r_i + r_j, unless both particles sleep: a resting pair keeps the slack it crept into, since
+    tightening it would push a sleeping particle awake with the energy of that push.
 
     A gap (rest distance above r_i + r_j) ends once d exceeds it by ``TOUCH_TOLERANCE``: the
     two have parted. While they stay in touch it keeps its distance, also when they slide along
-    each other: shrinking it would let what it carries drop by the shrink within one substep
-    (measured: 0.2 mm per pass gave a sliding grain 0.1 m/s, 25 radii from any change), so the
-    merged particle keeps the shape of the pair it replaced for each neighbour that still
-    leans on it.
+    each other, since shrinking it would drop what it carries by the shrink within one substep.
 
-    A hold that something pushed closer by more than ``SQUEEZE_TOLERANCE`` of r_i + r_j (a gap
-    or an overlap) is held at the new distance: it no longer carries anything, and holding the
-    old distance would throw the two apart once the push stops (measured: a bucket-pressed pair
-    of base particles 12 cm apart held at 22 cm, 2 m/s; in a resting pile a base particle
-    wedged between two merged ones whose overlap holds left it 8 mm too little room, pressed
-    20 mm into one of them for 30 frames until a neighbour moved, then 4.2 m/s).
+    A hold (gap or overlap) that something pushed closer by more than ``SQUEEZE_TOLERANCE`` of
+    r_i + r_j is held at the new distance: it no longer carries anything, and holding the old
+    distance would throw the two apart once the push stops.
 
     Both sides compute the same from the same positions, so the entries stay symmetric; each
     particle writes only its own entries (race-free).
+
+    Args:
+        x: positions [m], (>= n, 3).
+        v: velocities [m/s], (>= n, 3); exactly 0 for a sleeping particle.
+        radius: radii [m], (>= n,).
+        n: live particles.
+        held: the held contacts (updated).
     """
+    count, row, dist = held.count, held.row, held.dist
     for i in prange(n):
         s = 0
         while s < count[i]:
@@ -149,12 +156,19 @@ def update_held(x, v, radius, n, count, row, dist):
 
 
 @njit()
-def permute_held(order, n, rank, count, row, dist, held_wall, count_tmp, row_tmp, dist_tmp):
+def permute_held(order, n, rank, held, held_wall, tmp):
     """Reorder the held contacts with the particles (row p takes row ``order[p]``) and renumber.
 
-    ``rank`` (>= n,) float64, ``count_tmp`` (>= n,) and ``row_tmp`` / ``dist_tmp`` (>= n, slots)
-    are scratch.
+    Args:
+        order: the new order, (>= n,) int64: row p takes row ``order[p]``.
+        n: live particles.
+        rank: scratch, (>= n,) float64.
+        held: the held contacts (reordered and renumbered).
+        held_wall: held collider distances [m], (>= n, 6) (reordered).
+        tmp: scratch of the shapes of ``held``; ``tmp.dist`` also serves ``held_wall``.
     """
+    count, row, dist = held.count, held.row, held.dist
+    count_tmp, row_tmp, dist_tmp = tmp.count, tmp.row, tmp.dist
     for p in range(n):
         rank[order[p]] = p
     for p in range(n):
@@ -172,14 +186,26 @@ def permute_held(order, n, rank, count, row, dist, held_wall, count_tmp, row_tmp
 
 
 @njit()
-def tighten_held(x, before, radius, n, moved, count, row, dist, held_wall, lo, hi, obstacles):
+def tighten_held(x, before, radius, n, moved, held, held_wall, colliders):
     """Held contacts of particles flagged in ``moved`` follow their move from ``before`` to ``x``.
 
     Used after a changed particle was pushed out of a collider: a held rest distance changes by
-    as much as the pair's centre distance did (so it keeps the compression it carried, and the
-    particle stays where it is instead of pushing its neighbours; both sides are updated, a pair
-    of moved particles once), and its held collider distances shrink to the new distances.
+    as much as the pair's centre distance did, so it keeps the compression it carried and the
+    particle stays where it is instead of pushing its neighbours (both sides are updated, a pair
+    of moved particles once); its held collider distances shrink to the new distances.
+
+    Args:
+        x: positions after the move [m], (>= n, 3).
+        before: positions before it [m], (>= n, 3).
+        radius: radii [m], (>= n,).
+        n: live particles.
+        moved: (>= n,) bool, the particles that moved.
+        held: the held contacts (updated).
+        held_wall: held collider distances [m], (>= n, 6) (updated).
+        colliders: the container and obstacles.
     """
+    count, row, dist = held.count, held.row, held.dist
+    lo, hi, obstacles = colliders.lo, colliders.hi, colliders.obstacles
     for i in range(n):
         if not moved[i]:
             continue
@@ -212,8 +238,12 @@ def collider_distance(slot, px, py, pz, lo, hi, obstacles):
 
 
 @njit()
-def wall_touch(q, x, radius, held_wall, lo, hi, obstacles, touched, load):
-    """Mark in ``touched`` / ``load`` (6,) the static colliders particle ``q`` touches now."""
+def wall_touch(q, x, radius, held_wall, colliders, touched, load):
+    """Mark in ``touched`` / ``load`` [m] (6,) the static colliders particle ``q`` touches now, and how hard.
+
+    ``load`` keeps the largest compression (rest distance minus distance) per collider slot.
+    """
+    lo, hi, obstacles = colliders.lo, colliders.hi, colliders.obstacles
     for slot in range(6):
         rest = max(radius[q], held_wall[q, slot])
         phi = collider_distance(slot, x[q, 0], x[q, 1], x[q, 2], lo, hi, obstacles)
@@ -223,8 +253,9 @@ def wall_touch(q, x, radius, held_wall, lo, hi, obstacles, touched, load):
 
 
 @njit()
-def hold_walls(c, x, radius, held_wall, lo, hi, obstacles, touched, load):
-    """Particle ``c`` keeps its distance (plus the load) to every collider the old one touched."""
+def hold_walls(c, x, radius, held_wall, colliders, touched, load):
+    """Particle ``c`` keeps its distance (plus the ``load`` [m]) to every collider the old one ``touched``."""
+    lo, hi, obstacles = colliders.lo, colliders.hi, colliders.obstacles
     for slot in range(6):
         held_wall[c, slot] = 0.0
         if touched[slot]:
@@ -234,8 +265,9 @@ def hold_walls(c, x, radius, held_wall, lo, hi, obstacles, touched, load):
 
 
 @pnjit()
-def update_walls(x, radius, n, held_wall, lo, hi, obstacles):
-    """Once per frame: a held collider distance ends when the particle has left it."""
+def update_walls(x, radius, n, held_wall, colliders):
+    """Once per pass: a held collider distance [m] of ``held_wall`` (>= n, 6) ends when the particle has left it."""
+    lo, hi, obstacles = colliders.lo, colliders.hi, colliders.obstacles
     for i in prange(n):
         for slot in range(6):
             rest = held_wall[i, slot]
@@ -248,15 +280,25 @@ def update_walls(x, radius, n, held_wall, lo, hi, obstacles):
 
 
 @pnjit()
-def attach_held(n, radius, nbr, nbr_count, count, row, dist, contact_row, contact_count, contact_rest):
+def attach_held(n, radius, neighbors, held, contacts):
     """The solver's contact lists: the neighbour list with held rest distances, then the other holds.
 
     Run after every neighbour-list build and every change of the holds. Row ``i`` of
-    ``contact_row`` / ``contact_rest`` (>= n, K + HELD_SLOTS) lists first every neighbour-list
-    entry with its rest distance (the held one, or r_i + r_j) [m], then every held contact the
-    neighbour list does not cover (a held gap wider than the list's margin); ``contact_count``
-    (>= n,) counts them. The solver then reads one list per particle.
+    ``contacts.row`` / ``contacts.rest`` lists first every neighbour-list entry with its rest
+    distance (the held one, or r_i + r_j) [m], then every held contact the neighbour list does
+    not cover (a held gap wider than the list's margin); ``contacts.count`` counts them. The
+    solver then reads one list per particle.
+
+    Args:
+        n: live particles.
+        radius: radii [m], (>= n,).
+        neighbors: the neighbour lists (``Neighbors``).
+        held: the held contacts (``Held``).
+        contacts: the solver's lists (``Contacts``); only ``row``, ``count`` and ``rest`` are written.
     """
+    nbr, nbr_count = neighbors.nbr, neighbors.count
+    count, row, dist = held.count, held.row, held.dist
+    contact_row, contact_count, contact_rest = contacts.row, contacts.count, contacts.rest
     cap = nbr.shape[1]
     for i in prange(n):
         listed = np.uint64(0)  # bit s: held contact s is in the neighbour list (HELD_SLOTS <= 64)

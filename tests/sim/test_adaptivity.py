@@ -4,9 +4,12 @@ import numpy as np
 import pytest
 
 import sim
+from sim.adaptivity import held_of, particles_of
 from sim.kernels.adaptivity import (
     BOUNDARY,
     MERGEABLE,
+    Columns,
+    MergeScratch,
     column_extent,
     compact,
     flag_near,
@@ -17,7 +20,11 @@ from sim.kernels.adaptivity import (
     split_candidates,
     split_particles,
 )
+from sim.kernels.groups import Colliders, Grid, Neighbors
 from sim.state import FLAG_SPLIT, HELD_SLOTS, ParticleState
+
+#: A container far around the test particles, without obstacles or bucket.
+_FAR_BOX = Colliders(np.full(3, -10.0), np.full(3, 10.0), np.zeros((0, 6)), False, np.zeros((0, 6)))
 
 
 def _state(masses, velocities, radii):
@@ -31,26 +38,40 @@ def _state(masses, velocities, radii):
 def _splitting(s, status, n):
     """The rows a pass would split, by the kernels' rule (split_candidates)."""
     out = np.zeros(s.capacity, dtype=np.bool_)
-    split_candidates(status, s.mass, s.cooldown, s.flags, n, 1.0, out)
+    split_candidates(status, particles_of(s), n, 1.0, out)
     return out
 
 
-def _lists_and_scratch(s):
-    """All-pairs neighbour lists, held contacts and merge/split scratch, in kernel argument order."""
-    cap = s.capacity
-    nbr = np.zeros((cap, 8), dtype=np.int64)
-    count = np.zeros(cap, dtype=np.int64)
+def _all_pairs(s):
+    """Neighbour lists (8 slots) in which every live particle of ``s`` lists every other."""
+    nbr = np.zeros((s.capacity, 8), dtype=np.int64)
+    count = np.zeros(s.capacity, dtype=np.int64)
     for i in range(s.n):
         others = [j for j in range(s.n) if j != i]
         nbr[i, : len(others)] = others
         count[i] = len(others)
-    width = 4 * (8 + HELD_SLOTS)
-    scratch = (np.zeros(cap, dtype=np.bool_), np.full(cap, -1, dtype=np.int64), np.zeros(width, dtype=np.int64),
-               np.zeros(width, dtype=np.bool_), np.zeros(width), np.zeros(cap, dtype=np.bool_))  # fmt: skip
-    walls = (s.held_wall, np.full(3, -10.0), np.full(3, 10.0), np.zeros((0, 6)))
-    one_cell = (np.full(3, -10.0), 0.01, np.ones(3, dtype=np.int64), np.array([0, s.n]), np.arange(cap), 1.0)
-    return (nbr, count, s.held_count, s.held_row, s.held_dist, *walls, *one_cell, *scratch, np.zeros(6, dtype=np.bool_),
-            np.zeros(6))  # fmt: skip
+    return Neighbors(nbr, count)
+
+
+def _one_cell(s):
+    """A grid of one cell (around ``_FAR_BOX``) holding every live particle of ``s``."""
+    return Grid(np.full(3, -10.0), 0.01, np.ones(3, dtype=np.int64), np.array([0, s.n]), np.arange(s.capacity))
+
+
+def _scratch(s):
+    """Merge/split scratch for ``s`` and the neighbour lists of :func:`_all_pairs`."""
+    cap, width = s.capacity, 4 * (8 + HELD_SLOTS)
+    return MergeScratch(dead=np.zeros(cap, dtype=np.bool_), second_child=np.full(cap, -1, dtype=np.int64),
+                        cand=np.zeros(width, dtype=np.int64), touched=np.zeros(width, dtype=np.bool_),
+                        load=np.zeros(width), listed=np.zeros(cap, dtype=np.bool_),
+                        wall_touched=np.zeros(6, dtype=np.bool_), wall_load=np.zeros(6))  # fmt: skip
+
+
+def _split(s, n, status, directions, capacity=None):
+    """Split the boundary rows among the first ``n`` of ``s`` (base mass 1, cool-down 0.3 s); returns (n, unheld)."""
+    return split_particles(particles_of(s), n, _splitting(s, status, n), 1.0, directions, 0.3,
+                           s.capacity if capacity is None else capacity, _all_pairs(s), held_of(s), s.held_wall,
+                           _FAR_BOX, _one_cell(s), 1.0, _scratch(s))  # fmt: skip
 
 
 def test_merge_conserves_mass_momentum_and_volume():
@@ -60,10 +81,10 @@ def test_merge_conserves_mass_momentum_and_volume():
     vol0 = (s.radius[:2] ** 3).sum()
     partner = np.array([1, 0, -1, -1])
     removed = np.zeros(4, dtype=np.int64)
-    k, _ = merge_pairs(s.x, s.v, s.v_held, s.mass, s.inv_mass, s.radius, s.level, s.cooldown, s.flags, 2, partner, 1.0,
-                       0.3, *_lists_and_scratch(s), removed, 0.0)  # fmt: skip
-    n = compact((s.x, s.v, s.v_held), (s.mass, s.inv_mass, s.radius, s.cooldown), s.flags, s.level, s.held_count,
-                s.held_row, s.held_dist, s.held_wall, 2, removed, k)  # fmt: skip
+    k, _ = merge_pairs(particles_of(s), 2, partner, 1.0, 0.3, _all_pairs(s), held_of(s), s.held_wall, _FAR_BOX,
+                       _one_cell(s), 1.0, _scratch(s), removed, 0.0)  # fmt: skip
+    n = compact((s.x, s.v, s.v_held), (s.mass, s.inv_mass, s.radius, s.cooldown), s.flags, s.level, held_of(s),
+                s.held_wall, 2, removed, k)  # fmt: skip
     assert n == 1
     assert s.cooldown[0] == 0.3 and not s.flags[0] & FLAG_SPLIT
     np.testing.assert_allclose(s.mass[0], mass0, rtol=1e-12)
@@ -78,13 +99,13 @@ def test_grading_keeps_a_merge_within_grade_times_the_mass_of_every_touching_par
     """Two mergeable particles of 4 base masses rest on a base particle (not mergeable): merged
     (8 base masses) they are within grade 8 of it but not within grade 4."""
     r4, r1 = 0.05 * 4 ** (1 / 3), 0.05
-    x = np.array([[0.0, 0.0, r1 + r4], [2 * r4, 0.0, r1 + r4], [0.0, 0.0, 0.0]])
-    mass, radius = np.array([4.0, 4.0, 1.0]), np.array([r4, r4, r1])
+    s = ParticleState(3)
+    s.add(np.array([[0.0, 0.0, r1 + r4], [2 * r4, 0.0, r1 + r4], [0.0, 0.0, 0.0]]), np.zeros((3, 3)),
+          np.array([4.0, 4.0, 1.0]), np.array([r4, r4, r1]))  # fmt: skip
     status = np.array([MERGEABLE, MERGEABLE, BOUNDARY], dtype=np.int8)
-    nbr = np.array([[1, 2], [0, 2], [0, 1]])
+    neighbors = Neighbors(np.array([[1, 2], [0, 2], [0, 1]]), np.full(3, 2))
     partner = np.zeros(3, dtype=np.int64)
-    assert pair_for_merge(x, np.zeros((3, 3)), mass, radius, 3, status, nbr, np.full(3, 2), 16.0, 0.05, np.inf,
-                          partner, grade) == pairs  # fmt: skip
+    assert pair_for_merge(particles_of(s), 3, status, neighbors, 16.0, 0.05, np.inf, partner, grade) == pairs
     assert partner.tolist() == ([1, 0, -1] if pairs else [-1, -1, -1])
 
 
@@ -95,8 +116,7 @@ def test_split_conserves_mass_momentum_energy_and_appends_one_child():
     status = np.array([BOUNDARY, BOUNDARY, 0, 0], dtype=np.int8)
     u = np.zeros((4, 3))
     u[0] = [0.0, 0.6, 0.8]
-    n, _ = split_particles(s.x, s.v, s.v_held, s.mass, s.inv_mass, s.radius, s.level, s.cooldown, s.flags, 2,
-                           _splitting(s, status, 2), 1.0, u, 0.3, s.capacity, *_lists_and_scratch(s))  # fmt: skip
+    n, _ = _split(s, 2, status, u)
     assert n == 3  # only the heavy particle splits
     assert np.all(s.cooldown[[0, 2]] == 0.3) and np.all(s.flags[[0, 2]] & FLAG_SPLIT) and not s.flags[1] & FLAG_SPLIT
     np.testing.assert_allclose(s.mass[:3].sum(), mass0, rtol=1e-12)
@@ -114,8 +134,7 @@ def test_a_split_leaves_no_child_lighter_than_the_base_mass():
     status = np.array([BOUNDARY] * 3 + [0] * 3, dtype=np.int8)
     u = np.zeros((6, 3))
     u[:, 2] = 1.0
-    n, _ = split_particles(s.x, s.v, s.v_held, s.mass, s.inv_mass, s.radius, s.level, s.cooldown, s.flags, 3,
-                           _splitting(s, status, 3), 1.0, u, 0.3, s.capacity, *_lists_and_scratch(s))  # fmt: skip
+    n, _ = _split(s, 3, status, u)
     assert n == 5  # 1.5 base masses cannot split into two of at least one
     assert sorted(s.mass[[0, 3]]) == [1.0, 2.0] and sorted(s.mass[[2, 4]]) == [2.0, 3.0] and s.mass[1] == 1.5
     for parent, child in ((0, 3), (2, 4)):
@@ -142,14 +161,16 @@ def test_cool_down_blocks_only_the_change_back():
 def test_flag_near_flags_the_rows_within_the_reach_in_cells_of_a_selected_row():
     rng = np.random.default_rng(5)
     dims = np.array([7, 5, 6])
-    origin, inv_h = np.zeros(3), 10.0  # cells of 0.1 m
+    inv_h = 10.0  # cells of 0.1 m
+    # flag_near reads only the grid's geometry (origin, cell size, dims), not its sort
+    grid = Grid(np.zeros(3), inv_h, dims, np.zeros(dims.prod() + 1, dtype=np.int64), np.arange(300))
     x = rng.random((300, 3)) * dims / inv_h
     own = np.floor(x * inv_h).astype(int)
     for reach, share in ((0.0, 0.02), (0.05, 0.02), (0.1, 0.01), (0.25, 0.01), (0.1, 0.0)):
         select = rng.random(300) < share
         flags = np.zeros(300, dtype=np.int32)
         cells = np.ones(dims.prod(), dtype=np.uint8)  # scratch: whatever it held does not matter
-        flag_near(x, 300, select, reach, origin, inv_h, dims, cells, np.ones_like(cells), flags, np.int32(8))
+        flag_near(x, 300, select, reach, grid, cells, np.ones_like(cells), flags, np.int32(8))
         k = int(np.ceil(reach * inv_h))
         expected = (np.abs(own[:, None, :] - own[select][None]).max(axis=2) <= k).any(axis=1)
         np.testing.assert_array_equal(flags == 8, expected)
@@ -159,9 +180,7 @@ def test_split_overflow_reports_without_writing():
     s = _state([2.0, 2.0], [[0, 0, 0], [0, 0, 0]], [0.1, 0.1])
     before = s.x.copy()
     status = np.array([BOUNDARY, BOUNDARY, 0, 0], dtype=np.int8)
-    n, _ = split_particles(s.x, s.v, s.v_held, s.mass, s.inv_mass, s.radius, s.level, s.cooldown, s.flags, 2,
-                           _splitting(s, status, 2), 1.0, np.ones((4, 3)) / np.sqrt(3), 0.3, 3,
-                           *_lists_and_scratch(s))  # fmt: skip
+    n, _ = _split(s, 2, status, np.ones((4, 3)) / np.sqrt(3), capacity=3)
     assert n == -1
     np.testing.assert_array_equal(s.x, before)
     assert MERGEABLE != BOUNDARY
@@ -325,7 +344,7 @@ def test_column_extent_is_the_union_of_the_spheres():
     x = np.array([[0.5, 0.5, 0.3], [0.5, 0.5, 0.1], [0.9, 0.1, 0.5]])
     radius = np.array([0.05, 0.05, 0.02])
     tops, bottoms = np.zeros((10, 10)), np.zeros((10, 10))
-    column_extent(x, radius, 3, np.zeros(3), 0.1, tops, bottoms)
+    column_extent(x, radius, 3, np.zeros(3), Columns(tops, bottoms, 0.1))
     # cell (5, 5) spans [0.5, 0.6]^2: the spheres' centres lie on its corner
     assert tops[5, 5] == pytest.approx(0.35) and bottoms[5, 5] == pytest.approx(0.05)
     assert tops[9, 1] == pytest.approx(0.52) and bottoms[9, 1] == pytest.approx(0.48)
