@@ -18,6 +18,7 @@ import numpy as np
 
 from sim.errors import SimulationError
 from sim.kernels.adaptivity import (
+    NEUTRAL,
     SPLIT_MASSES,
     ClassifyRule,
     Columns,
@@ -56,11 +57,19 @@ def held_of(state: ParticleState) -> Held:
 class Adaptivity:
     """Merge/split bookkeeping for one :class:`~sim.Simulator` (see the module docstring).
 
+    Uses only the simulator's public interface (``colliders``, ``bucket_pose()``, ``grid``,
+    ``neighbors_valid``, ``project_positions()``, ``attach_held()``, ...), so the simulator's
+    internals can change under it.
+
     Attributes:
-        n_merges: merges in the last pass. n_splits: splits in the last pass.
+        n_merges: merges in the last pass.
+        n_splits: splits in the last pass.
         n_unheld: contacts of the last pass's changes that found no free held-contact slot (they
-            are solved as ordinary contacts). n_skipped: passes skipped so far (see :meth:`apply`).
+            are solved as ordinary contacts).
+        n_skipped: passes skipped so far (see :meth:`apply`).
+        n_classified: particles whose neighbourhood tests the last pass recomputed.
         status: classification of the last pass per LR row (see ``sim.kernels.adaptivity``).
+        seed: the cells of :attr:`grid` where something changed since the last pass, (n_cells,) uint8.
     """
 
     def __init__(self, sim) -> None:
@@ -111,45 +120,85 @@ class Adaptivity:
         self._changed = True
         self._due = True
 
-    def apply(self) -> None:
+    def apply(self) -> bool:
         """Note what moved this frame; every ``SimParams.adaptive_interval`` frames, run a pass.
 
         Call between frames. A pass can change nothing when no particle moved since the last
         one, the last pass changed nothing, no cool-down ran out and there is no bucket, or when
         no particle could split or merge and no contact is held: then it is skipped (counted in
         ``n_skipped``), which makes a settled scene and the first frames of a moving one cheap.
+
+        Returns:
+            True when the pass merged or split particles and flagged those near the changes with
+            ``FLAG_SETTLE`` (the simulator then moves them without gaining kinetic energy during
+            the next frame).
         """
         s = self._sim
-        p = s.params
-        st = s.state
-        n = st.n
-        g = self.grid
-        # cool-downs and calm times, and where particles moved this frame (flags are cleared
-        # every frame, the seeds are not)
-        cells = g.cells()
-        lr = particles_of(st)
-        held = held_of(st)
-        moved, expired = note_frame(lr, st.x_frame, n, FLAG_MOVED, p.frame_dt, p.adaptive_merge_speed,
-                                    p.adaptive_calm_time, cells, self.seed)  # fmt: skip
+        self._note_frame()
+        if s.frame % s.params.adaptive_interval:
+            return False
+        if not self._could_change():
+            self.n_skipped += 1
+            return False
+        self._due = False
+        self._prepare()
+        self._classify()
+        self._split()  # first: children are appended, so the neighbour lists of the old rows stay valid
+        merged = self._merge()
+        changed = bool(self.n_merges or self.n_splits)
+        if changed:
+            self._settle_changes(merged)
+        self._changed = changed
+        if s.neighbors_valid:  # the holds changed under valid lists (a rebuild attaches them itself)
+            s.attach_held()
+        return changed
+
+    def invalidate(self) -> None:
+        """Make the next pass classify every particle afresh (after particles were added or restored)."""
+        self.seed[:] = 1
+        self._changed = True
+        self._due = True
+
+    # ------------------------------------------------------------------ the steps of a pass
+    def _note_frame(self) -> None:
+        """Count cool-downs down and calm times up, and seed the cells where particles moved this frame.
+
+        ``FLAG_MOVED`` is cleared every frame, so the seeds collect it until the next pass.
+        """
+        s = self._sim
+        p, st = s.params, s.state
+        moved, expired = note_frame(particles_of(st), st.x_frame, st.n, FLAG_MOVED, p.frame_dt,
+                                    p.adaptive_merge_speed, p.adaptive_calm_time, self.grid.cells(),
+                                    self.seed)  # fmt: skip
         self._due |= moved or expired
         self.n_merges = self.n_splits = self.n_unheld = self.n_classified = 0
-        if s.frame % p.adaptive_interval:
-            return
-        if not (self._changed or self._due or s.bucket is not None) or not could_change(
-            lr, held, st.held_wall, n, SPLIT_MASSES * p.base_mass, p.adaptive_calm_time,
-        ):  # fmt: skip
-            self.n_skipped += 1
-            return
-        self._due = False
-        update_held(st.x, st.v, st.radius, n, held)
+
+    def _could_change(self) -> bool:
+        """Whether a pass could change anything (else it is skipped, see :meth:`apply`)."""
+        s = self._sim
+        p, st = s.params, s.state
+        if not (self._changed or self._due or s.bucket is not None):
+            return False
+        return could_change(particles_of(st), held_of(st), st.held_wall, st.n, SPLIT_MASSES * p.base_mass,
+                            p.adaptive_calm_time)  # fmt: skip
+
+    def _prepare(self) -> None:
+        """Update the holds to the current positions, sort the grid and measure the material's columns."""
+        s = self._sim
+        st, n = s.state, s.state.n
+        update_held(st.x, st.v, st.radius, n, held_of(st))
         update_walls(st.x, st.radius, n, st.held_wall, s.colliders)
-        g.sort(st.x, n)
+        self.grid.sort(st.x, n)
         column_extent(st.x, st.radius, n, s.colliders.lo, self.columns)
-        b = s.bucket
-        has_bucket = b is not None
+
+    def _classify(self) -> None:
+        """Classify the particles into :attr:`status`; the seeds are used up."""
+        s = self._sim
+        p, st = s.params, s.state
         # the boundary band around the bucket covers its travel until the next pass
         bucket_reach = p.adaptive_bucket_reach * p.radius
-        if has_bucket:
+        b = s.bucket
+        if b is not None:
             speed = float(np.linalg.norm(b.velocity)) + abs(b.pitch_rate) * self.bucket_arm
             bucket_reach += speed * p.adaptive_interval * p.frame_dt
         rule = ClassifyRule(
@@ -166,92 +215,136 @@ class Adaptivity:
             merge_speed=p.adaptive_merge_speed,
             bucket_reach=bucket_reach,
         )
-        self.n_classified = classify(lr, n, cells, self.seed, rule, self.columns, s.colliders, s.bucket_pose(),
-                                     st.surface, self.status, self._todo, self._work)  # fmt: skip
+        self.n_classified = classify(particles_of(st), st.n, self.grid.cells(), self.seed, rule, self.columns,
+                                     s.colliders, s.bucket_pose(), st.surface, self.status, self._todo,
+                                     self._work)  # fmt: skip
         self.seed[:] = 0
-        nbr = s.grid.neighbors()
-        scratch = self.scratch
-        scratch.dead[:n] = False  # appended children set their own rows
-        scratch.second_child[:n] = -1
+
+    def _split(self) -> None:
+        """Split the boundary particles of at least two base masses; their children are appended."""
+        s = self._sim
+        p, st, n = s.params, s.state, s.state.n
+        self.scratch.dead[:n] = False  # appended children set their own rows
+        self.scratch.second_child[:n] = -1
         self.n_unheld = 0
-        # split first: children are appended, so the neighbour lists of the old rows stay valid
-        k = split_candidates(self.status, lr, n, p.base_mass, self._splitting)
+        k = split_candidates(self.status, particles_of(st), n, p.base_mass, self._splitting)
         heavy = self._splitting[:n]
         self.n_splits = 0
-        if k:
-            seed_cells(st.x, n, heavy, cells, self.seed)  # the parents' places
-            u = s.rng.standard_normal((k, 3))
-            u /= np.linalg.norm(u, axis=1, keepdims=True)
-            self.directions[:n][heavy] = u
-            new_n, lost = split_particles(lr, n, self._splitting, p.base_mass, self.directions, p.adaptive_cooldown,
-                                          st.capacity, nbr, held, st.held_wall, s.colliders, cells, self.search,
-                                          scratch)  # fmt: skip
-            if new_n < 0:
-                raise SimulationError(
-                    f"splitting {k} particles would exceed the LR capacity {st.capacity} ({n} live)"
-                )
-            self.status[n:new_n] = 1
-            # the appended children take over the parent's frame-start ball (see ParticleState.r_frame)
-            st.x_frame[n:new_n] = st.x_frame[:n][heavy]
-            st.r_frame[n:new_n] = st.r_frame[:n][heavy]
-            st.calm[n:new_n] = st.calm[:n][heavy]
-            st.surface[n:new_n] = np.nan  # examined afresh
-            self.n_splits = new_n - n
-            self.n_unheld += lost
-            st.n = n = new_n
-        pairs = pair_for_merge(lr, n, self.status, nbr,
-                               p.adaptive_max_mass * p.base_mass * 1.0000001, p.adaptive_merge_speed,
-                               p.adaptive_merge_room * p.radius if p.adaptive_merge_room > 0 else np.inf,
+        if not k:
+            return
+        seed_cells(st.x, n, heavy, self.grid.cells(), self.seed)  # the parents' places
+        u = s.rng.standard_normal((k, 3))
+        u /= np.linalg.norm(u, axis=1, keepdims=True)
+        self.directions[:n][heavy] = u
+        new_n, lost = split_particles(particles_of(st), n, self._splitting, p.base_mass, self.directions,
+                                      p.adaptive_cooldown, st.capacity, s.grid.neighbors(), held_of(st),
+                                      st.held_wall, s.colliders, self.grid.cells(), self.search,
+                                      self.scratch)  # fmt: skip
+        if new_n < 0:
+            raise SimulationError(f"splitting {k} particles would exceed the LR capacity {st.capacity} ({n} live)")
+        self.status[n:new_n] = NEUTRAL
+        # the appended children take over the parent's frame-start ball (see ParticleState.r_frame)
+        st.x_frame[n:new_n] = st.x_frame[:n][heavy]
+        st.r_frame[n:new_n] = st.r_frame[:n][heavy]
+        st.calm[n:new_n] = st.calm[:n][heavy]
+        st.surface[n:new_n] = np.nan  # examined afresh
+        self.n_splits = new_n - n
+        self.n_unheld += lost
+        st.n = new_n
+
+    def _merge(self) -> tuple[np.ndarray, np.ndarray | None] | None:
+        """Pair mergeable neighbours and merge each pair into its lower row (removed rows stay until compaction).
+
+        Returns:
+            None without merges; else the merged rows and, with HR grains, the spheres of the
+            pairs (first rows, then their partners; (2 k, 4) centre and radius [m]) whose grains
+            go into the merged ones.
+        """
+        s = self._sim
+        p, st, n = s.params, s.state, s.state.n
+        neighbors = s.grid.neighbors()
+        max_mass = p.adaptive_max_mass * p.base_mass * 1.0000001  # the factor keeps exact multiples within it
+        room = p.adaptive_merge_room * p.radius if p.adaptive_merge_room > 0 else np.inf
+        pairs = pair_for_merge(particles_of(st), n, self.status, neighbors, max_mass, p.adaptive_merge_speed, room,
                                self.partner, p.adaptive_grade)  # fmt: skip
         self.n_merges = 0
-        if pairs:
-            # the merged row's frame-start support ball grows to hold its partner's
-            first = np.flatnonzero(self.partner[:n] > np.arange(n))
-            second = self.partner[first]
-            seed_cells(st.x, n, self.partner[:n] >= 0, cells, self.seed)  # the pairs' places
-            gap = np.linalg.norm(st.x_frame[first] - st.x_frame[second], axis=1)
-            st.r_frame[first] = np.maximum(st.r_frame[first], st.r_frame[second] + gap / FIELD_SUPPORT)
-            if s.hr is not None:  # the pairs' spheres, whose grains go into the merged ones below
-                old_balls = np.concatenate([np.column_stack([st.x[rows], st.radius[rows]]) for rows in (first, second)])
-            k, lost = merge_pairs(lr, n, self.partner, p.base_mass, p.adaptive_cooldown, nbr, held, st.held_wall,
-                                  s.colliders, cells, self.search, scratch, self.removed,
-                                  s.max_radius if self.n_splits else 0.0)  # fmt: skip
-            self.n_merges = k
-            self.n_unheld += lost
-        if self.n_merges or self.n_splits:
-            s.invalidate_neighbors()
-            before = st.x[:n].copy()
-            s.project_positions()  # a grown or moved particle must not reach into a collider
-            pushed = np.any(st.x[:n] != before, axis=1) & ~scratch.dead[:n]
-            # a pushed particle keeps its place: its holds follow the push and its new
-            # overlaps are held too
-            tighten_held(st.x, before, st.radius, n, pushed, held, st.held_wall, s.colliders)
-            if self.n_merges and s.hr is not None:  # the grains of each pair go into the merged sphere
-                merged = np.column_stack([st.x[first], st.radius[first]])
-                s.hr.place_in_merged(np.column_stack([old_balls, np.concatenate([merged, merged])]))
-            self.n_unheld += hold_pushed(st.x, st.radius, n, pushed, cells, self.search_pushed, scratch, held)
-            # grains near new or moved particles must be updated (the frame-start balls cover the
-            # places of the removed partners and split parents)
-            changed = pushed | (st.cooldown[:n] == p.adaptive_cooldown)
-            st.flags[:n][changed] |= FLAG_MOVED
-            changed &= ~scratch.dead[:n]
-            # the particles near the changes settle into them without gaining kinetic energy
-            # during the next frame (sim.kernels.pbd.update_velocities)
-            flag_near(st.x, n, changed, p.adaptive_settle_reach * p.radius, cells, self.near, self._near_tmp,
-                      st.flags, FLAG_SETTLE)  # fmt: skip
-            s.settle_pending = True
-            seed_cells(before, n, pushed, cells, self.seed)
-            seed_cells(st.x, n, changed, cells, self.seed)  # the next pass looks around them
-            if self.n_merges:
-                st.n = n = compact((st.x, st.v, st.v_held, st.x_frame), (st.mass, st.inv_mass, st.radius,
-                                   st.cooldown, st.r_frame, st.calm, st.surface), st.flags, st.level, held,
-                                   st.held_wall, n, self.removed, self.n_merges)  # fmt: skip
-        self._changed = bool(self.n_merges or self.n_splits)
-        if not s._grid_dirty:  # the holds changed under valid lists (a rebuild attaches them itself)
-            s.attach_held()
+        if not pairs:
+            return None
+        # the merged row's frame-start support ball grows to hold its partner's
+        first = np.flatnonzero(self.partner[:n] > np.arange(n))
+        second = self.partner[first]
+        seed_cells(st.x, n, self.partner[:n] >= 0, self.grid.cells(), self.seed)  # the pairs' places
+        gap = np.linalg.norm(st.x_frame[first] - st.x_frame[second], axis=1)
+        st.r_frame[first] = np.maximum(st.r_frame[first], st.r_frame[second] + gap / FIELD_SUPPORT)
+        old_balls = None
+        if s.hr is not None:  # the pairs' spheres, whose grains go into the merged ones
+            old_balls = np.concatenate([np.column_stack([st.x[rows], st.radius[rows]]) for rows in (first, second)])
+        k, lost = merge_pairs(particles_of(st), n, self.partner, p.base_mass, p.adaptive_cooldown, neighbors,
+                              held_of(st), st.held_wall, s.colliders, self.grid.cells(), self.search, self.scratch,
+                              self.removed, s.max_radius if self.n_splits else 0.0)  # fmt: skip
+        self.n_merges = k
+        self.n_unheld += lost
+        return first, old_balls
 
-    def invalidate(self) -> None:
-        """Make the next pass classify every particle afresh (after particles were added or restored)."""
-        self.seed[:] = 1
-        self._changed = True
-        self._due = True
+    def _settle_changes(self, merged: tuple[np.ndarray, np.ndarray | None] | None) -> None:
+        """After merges or splits: push out, hold, carry the grains, flag the changes, compact.
+
+        ``merged`` is what :meth:`_merge` returned.
+        """
+        s = self._sim
+        st, n = s.state, s.state.n
+        before, pushed = self._push_out()
+        if merged is not None and s.hr is not None:
+            self._carry_grains(*merged)
+        self.n_unheld += hold_pushed(st.x, st.radius, n, pushed, self.grid.cells(), self.search_pushed, self.scratch,
+                                     held_of(st))  # fmt: skip
+        self._flag_changes(before, pushed)
+        if self.n_merges:
+            self._compact()
+
+    def _push_out(self) -> tuple[np.ndarray, np.ndarray]:
+        """Push the particles out of the colliders; a pushed particle's holds follow the push.
+
+        A grown or moved particle must not reach into a collider, but it keeps its place among
+        its neighbours: their held distances change with it. Returns the positions before the
+        push [m], (n, 3), and which live particles it moved, (n,) bool.
+        """
+        s = self._sim
+        st, n = s.state, s.state.n
+        s.invalidate_neighbors()
+        before = st.x[:n].copy()
+        s.project_positions()
+        pushed = np.any(st.x[:n] != before, axis=1) & ~self.scratch.dead[:n]
+        tighten_held(st.x, before, st.radius, n, pushed, held_of(st), st.held_wall, s.colliders)
+        return before, pushed
+
+    def _carry_grains(self, first: np.ndarray, old_balls: np.ndarray) -> None:
+        """Carry the HR grains of each merged pair's spheres ``old_balls`` into the merged sphere at row ``first``."""
+        st = self._sim.state
+        merged = np.column_stack([st.x[first], st.radius[first]])
+        self._sim.hr.place_in_merged(np.column_stack([old_balls, np.concatenate([merged, merged])]))
+
+    def _flag_changes(self, before: np.ndarray, pushed: np.ndarray) -> None:
+        """Flag the changed particles moved, those near them to settle, and seed their cells for the next pass.
+
+        Grains near new or moved particles must be updated (the frame-start balls cover the places
+        of the removed partners and split parents); the particles near the changes settle into them
+        without gaining kinetic energy during the next frame (``sim.kernels.pbd.update_velocities``).
+        """
+        s = self._sim
+        p, st, n = s.params, s.state, s.state.n
+        changed = pushed | (st.cooldown[:n] == p.adaptive_cooldown)
+        st.flags[:n][changed] |= FLAG_MOVED
+        changed &= ~self.scratch.dead[:n]
+        grid = self.grid.cells()
+        flag_near(st.x, n, changed, p.adaptive_settle_reach * p.radius, grid, self.near, self._near_tmp, st.flags,
+                  FLAG_SETTLE)  # fmt: skip
+        seed_cells(before, n, pushed, grid, self.seed)
+        seed_cells(st.x, n, changed, grid, self.seed)  # the next pass looks around them
+
+    def _compact(self) -> None:
+        """Remove the rows merged away, moving the last live rows into their places."""
+        st = self._sim.state
+        st.n = compact((st.x, st.v, st.v_held, st.x_frame), (st.mass, st.inv_mass, st.radius, st.cooldown,
+                       st.r_frame, st.calm, st.surface), st.flags, st.level, held_of(st), st.held_wall, st.n,
+                       self.removed, self.n_merges)  # fmt: skip

@@ -58,7 +58,8 @@ def run(scene: str, frames: int, *, scale: float = 1.0, seed: int = 0) -> dict:
         sim.adaptivity = adaptivity
         snap = sim.snapshot()
         before = sim.kinetic_energy()
-        adaptivity.apply()  # ... which runs here, by hand
+        if adaptivity.apply():  # ... which runs here, by hand (and flags particles to settle, as in a frame)
+            sim.settle_pending = True
         after = sim.kinetic_energy()
         changed = adaptivity.n_merges + adaptivity.n_splits
         rebuild = sim._grid_dirty  # the pass made the next substep rebuild the neighbour lists
@@ -76,7 +77,8 @@ def run(scene: str, frames: int, *, scale: float = 1.0, seed: int = 0) -> dict:
             sim._substep(dt)
         without_frame = sim.kinetic_energy()
         sim.restore(snap)
-        adaptivity.apply()
+        if adaptivity.apply():
+            sim.settle_pending = True
         if changed:
             rows.append({"frame": frame, "changed": changed, "before": before, "after_pass": after,
                          "after_substep": with_pass, "after_substep_without_pass": without,
