@@ -7,7 +7,7 @@ import time
 import numpy as np
 
 from sim.bucket import Bucket
-from sim.kernels.groups import BucketPose, Colliders, Contacts, Friction, WallContacts
+from sim.kernels.groups import BucketPose, Colliders, Contacts, Friction, Held, WallContacts
 from sim.kernels.held import attach_held, permute_held
 from sim.kernels.neighbors import permute_particles
 from sim.kernels.pbd import (
@@ -67,8 +67,9 @@ class Solver:
         self._rules = {settle: VelocityRule(p.max_speed, p.sleep_speed, int(FLAG_MOVED), int(settle))
                        for settle in (0, FLAG_SETTLE)}  # fmt: skip
         self._still = BucketPose(np.eye(3), np.zeros(3))
-        self._held_tmp = (np.zeros(cap, dtype=np.int64), np.zeros((cap, HELD_SLOTS), dtype=np.int64),
-                          np.zeros((cap, HELD_SLOTS)))  # fmt: skip
+        self._held = Held(state.held_count, state.held_row, state.held_dist)
+        self._held_tmp = Held(np.zeros(cap, dtype=np.int64), np.zeros((cap, HELD_SLOTS), dtype=np.int64),
+                              np.zeros((cap, HELD_SLOTS)))  # fmt: skip
         self._x_build = np.zeros((cap, 3))
         self._v_start = np.zeros((cap, 3))  # velocities at the start of a substep
         self._tmp1 = np.zeros(cap)
@@ -149,8 +150,7 @@ class Solver:
         permute_particles(self.grid.order, n, (s.x, s.x_prev, s.x_pred, s.v, s.v_held, s.x_frame, self._v_start),
                           (s.mass, s.inv_mass, s.radius, s.cooldown, s.r_frame, s.calm, s.surface), s.flags, s.level,
                           s.correction, self._tmp1)  # fmt: skip
-        permute_held(self.grid.order, n, self._tmp1, s.held_count, s.held_row, s.held_dist, s.held_wall,
-                     *self._held_tmp)  # fmt: skip
+        permute_held(self.grid.order, n, self._tmp1, self._held, s.held_wall, self._held_tmp)
         self.grid.build(positions, s.radius, n, self.margin, sorted_=True)
         self.attach_held()
         self._x_build[:n] = positions[:n]
@@ -162,9 +162,8 @@ class Solver:
 
         Run after a list build and after every change of the holds (an adaptivity pass).
         """
-        s, c = self.state, self.contacts
-        attach_held(s.n, s.radius, self.grid.nbr, self.grid.count, s.held_count, s.held_row, s.held_dist, c.row,
-                    c.count, c.rest)  # fmt: skip
+        s = self.state
+        attach_held(s.n, s.radius, self.grid.neighbors(), self._held, self.contacts)
 
     def build_positions(self) -> np.ndarray:
         """Where the current lists were built [m], (n, 3) copy (part of a snapshot)."""
