@@ -6,7 +6,7 @@ import dataclasses
 from dataclasses import dataclass, field
 from typing import Literal
 
-from sim.params import _f, _i, validate_fields
+from sim.params import bounded_float, bounded_int, validate_fields
 
 PRESETS: dict[str, dict] = {
     # small and quick: for training (about 1,000 LR particles, 8 HR grains each)
@@ -26,13 +26,13 @@ class ExcavationConfig:
     """
 
     # --- site ---------------------------------------------------------------------------------
-    scale: float = _f(0.17, 0.01, 1.0)
+    scale: float = bounded_float(0.17, 0.01, 1.0)
     """Particle-count factor of the site: 1.0 is the paper's 5,760-particle excavator bed."""
-    hr_per_lr: int = _i(8, 1, 64)
+    hr_per_lr: int = bounded_int(8, 1, 64)
     """HR grains per LR particle (the heightmap is built from them)."""
     adaptive: bool = field(default=False)
     """Run the simulator in adaptive (merge / split) mode."""
-    mound_height: float = _f(0.3, 0.0, 1.0)
+    mound_height: float = bounded_float(0.3, 0.0, 1.0)
     """Largest mound height as a fraction of the mean bed depth (random per episode)."""
     friction_range: tuple[float, float] = (0.6, 0.9)
     """Range of the soil's static friction coefficient drawn per episode (kinetic = 0.75 static)."""
@@ -42,43 +42,43 @@ class ExcavationConfig:
     # --- control -------------------------------------------------------------------------------
     action_mode: Literal["planar", "spatial"] = "planar"
     """``planar``: (vx, vz, pitch rate); ``spatial`` adds lateral vy: (vx, vy, vz, pitch rate)."""
-    control_dt: float = _f(0.1, 0.01, 1.0)
+    control_dt: float = bounded_float(0.1, 0.01, 1.0)
     """Simulated time per env step [s]."""
-    frame_dt: float = _f(1.0 / 60.0, 0.001, 0.05)
+    frame_dt: float = bounded_float(1.0 / 60.0, 0.001, 0.05)
     """Simulator frame [s]; ``control_dt`` is rounded to whole frames."""
-    substeps: int = _i(3, 1, 16)
+    substeps: int = bounded_int(3, 1, 16)
     """PBD substeps per frame."""
-    max_speed: float = _f(0.6, 0.01, 1.0)
+    max_speed: float = bounded_float(0.6, 0.01, 1.0)
     """Bucket speed at action magnitude 1 [m/s] (at most 1 m/s, the solver's tested limit)."""
-    max_pitch_rate: float = _f(1.2, 0.01, 5.0)
+    max_pitch_rate: float = bounded_float(1.2, 0.01, 5.0)
     """Bucket pitch rate at action magnitude 1 [rad/s]."""
 
     # --- observation ---------------------------------------------------------------------------
-    heightmap_size: int = _i(64, 36, 256)
+    heightmap_size: int = bounded_int(64, 36, 256)
     """Heightmap side H = W in cells."""
     heightmap_format: Literal["uint8", "float32"] = "uint8"
     """``uint8``: a (1, H, W) image over [0, ``max_height``]; ``float32``: a flat (H * W,) vector [m]."""
 
     # --- task ------------------------------------------------------------------------------------
-    target_loads: float = _f(2.0, 0.05, 20.0)
+    target_loads: float = bounded_float(2.0, 0.05, 20.0)
     """Success when the dumped mass reaches this many nominal bucket loads."""
-    dump_weight: float = _f(10.0, 0.0, 1e3)
+    dump_weight: float = bounded_float(10.0, 0.0, 1e3)
     """Reward per target of mass newly dumped in the zone."""
-    carry_weight: float = _f(2.0, 0.0, 1e3)
+    carry_weight: float = bounded_float(2.0, 0.0, 1e3)
     """Reward per target of change in the mass carried in the bucket (shaping)."""
-    spill_weight: float = _f(5.0, 0.0, 1e3)
+    spill_weight: float = bounded_float(5.0, 0.0, 1e3)
     """Penalty per target of mass newly spilled (outside bin, bucket and zone)."""
-    effort_weight: float = _f(0.01, 0.0, 1e3)
+    effort_weight: float = bounded_float(0.01, 0.0, 1e3)
     """Penalty per step for the mean squared action."""
-    success_bonus: float = _f(10.0, 0.0, 1e4)
+    success_bonus: float = bounded_float(10.0, 0.0, 1e4)
     """Reward on the step the target is reached."""
-    progress_weight: float = _f(5.0, 0.0, 1e3)
+    progress_weight: float = bounded_float(5.0, 0.0, 1e3)
     """Potential-based shaping (0 = off): reward per target of change in load * progress, where
     progress in [0, 1] rises with the bucket's height over the divider and its way to the zone.
     Without it PPO does not learn the dig-lift-carry-tip sequence in 100k steps (README, Training)."""
 
     # --- runtime ---------------------------------------------------------------------------------
-    num_threads: int = _i(0, 0, 256)
+    num_threads: int = bounded_int(0, 0, 256)
     """Numba threads for this process (0 keeps the current setting); one per worker in vector envs."""
 
     def __post_init__(self) -> None:

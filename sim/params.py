@@ -11,11 +11,13 @@ def _range(lo: float, hi: float, *, lo_open: bool = False, integer: bool = False
     return {"lo": lo, "hi": hi, "lo_open": lo_open, "integer": integer}
 
 
-def _f(default: float, lo: float, hi: float, *, lo_open: bool = False):
+def bounded_float(default: float, lo: float, hi: float, *, lo_open: bool = False):
+    """A dataclass field of a number in [lo, hi] (``lo_open``: (lo, hi]), checked by :func:`validate_fields`."""
     return field(default=default, metadata=_range(lo, hi, lo_open=lo_open))
 
 
-def _i(default: int, lo: int, hi: int):
+def bounded_int(default: int, lo: int, hi: int):
+    """A dataclass field of an int in [lo, hi], checked by :func:`validate_fields`."""
     return field(default=default, metadata=_range(lo, hi, integer=True))
 
 
@@ -58,102 +60,102 @@ class SimParams:
     """
 
     # --- time stepping -------------------------------------------------------------------
-    frame_dt: float = _f(1.0 / 60.0, 0.0, 0.1, lo_open=True)
+    frame_dt: float = bounded_float(1.0 / 60.0, 0.0, 0.1, lo_open=True)
     """Duration of one :meth:`Simulator.step` frame [s]."""
-    substeps: int = _i(4, 1, 64)
+    substeps: int = bounded_int(4, 1, 64)
     """PBD substeps per frame; each substep lasts ``frame_dt / substeps``."""
-    iterations: int = _i(4, 1, 64)
+    iterations: int = bounded_int(4, 1, 64)
     """Jacobi constraint iterations per substep."""
-    stabilization_iterations: int = _i(0, 0, 16)
+    stabilization_iterations: int = bounded_int(0, 0, 16)
     """Contact-only pre-stabilization iterations per substep (move start and predicted positions)."""
-    relaxation: float = _f(1.8, 0.0, 2.0, lo_open=True)
+    relaxation: float = bounded_float(1.8, 0.0, 2.0, lo_open=True)
     """Over-relaxation factor applied to the averaged Jacobi correction (dimensionless)."""
-    gravity: float = _f(9.81, 0.0, 100.0)
+    gravity: float = bounded_float(9.81, 0.0, 100.0)
     """Gravitational acceleration along -z [m/s^2]."""
-    damping: float = _f(0.0, 0.0, 100.0)
+    damping: float = bounded_float(0.0, 0.0, 100.0)
     """Linear velocity damping rate [1/s]; 0 disables it."""
-    max_speed: float = _f(20.0, 0.0, 1000.0, lo_open=True)
+    max_speed: float = bounded_float(20.0, 0.0, 1000.0, lo_open=True)
     """Speeds are clamped to this value after each substep [m/s]."""
-    sleep_speed: float = _f(0.02, 0.0, 1.0)
+    sleep_speed: float = bounded_float(0.02, 0.0, 1.0)
     """Particles slower than this after a substep do not move (they sleep) [m/s]; see
     :func:`sim.kernels.pbd.update_velocities`."""
 
     # --- material --------------------------------------------------------------------------
-    radius: float = _f(0.025, 0.0, 1.0, lo_open=True)
+    radius: float = bounded_float(0.025, 0.0, 1.0, lo_open=True)
     """Base LR particle radius r0 [m]."""
-    density: float = _f(1600.0, 0.0, 1e5, lo_open=True)
+    density: float = bounded_float(1600.0, 0.0, 1e5, lo_open=True)
     """Mass density of an LR particle's sphere [kg/m^3]; base mass = density * 4/3 pi r0^3."""
-    friction_static: float = _f(0.8, 0.0, 5.0)
+    friction_static: float = bounded_float(0.8, 0.0, 5.0)
     """Particle-particle static friction coefficient mu_s (dimensionless)."""
-    friction_kinetic: float = _f(0.6, 0.0, 5.0)
+    friction_kinetic: float = bounded_float(0.6, 0.0, 5.0)
     """Particle-particle kinetic friction coefficient mu_k (dimensionless), at most mu_s."""
-    boundary_friction_static: float = _f(1.0, 0.0, 5.0)
+    boundary_friction_static: float = bounded_float(1.0, 0.0, 5.0)
     """Static friction against the floor, container walls and static obstacles."""
-    boundary_friction_kinetic: float = _f(0.8, 0.0, 5.0)
+    boundary_friction_kinetic: float = bounded_float(0.8, 0.0, 5.0)
     """Kinetic friction against the floor, container walls and static obstacles, at most static."""
-    bucket_friction_static: float = _f(0.6, 0.0, 5.0)
+    bucket_friction_static: float = bounded_float(0.6, 0.0, 5.0)
     """Static friction against the bucket plates."""
-    bucket_friction_kinetic: float = _f(0.5, 0.0, 5.0)
+    bucket_friction_kinetic: float = bounded_float(0.5, 0.0, 5.0)
     """Kinetic friction against the bucket plates, at most static."""
 
     # --- neighbour search ------------------------------------------------------------------
-    neighbor_margin: float = _f(0.4, 0.0, 4.0)
+    neighbor_margin: float = bounded_float(0.4, 0.0, 4.0)
     """Extra search distance beyond contact, as a multiple of ``radius`` (dimensionless)."""
-    max_neighbors: int = _i(40, 8, 256)
+    max_neighbors: int = bounded_int(40, 8, 256)
     """Capacity of each particle's neighbour list; overflow raises ``SimulationError``."""
 
     # --- adaptivity ---------------------------------------------------------------------------
     adaptive: bool = field(default=False)
     """Merge interior LR particles and split boundary ones (fixed mode if False)."""
-    adaptive_max_mass: float = _f(16.0, 1.0, 64.0)
+    adaptive_max_mass: float = bounded_float(16.0, 1.0, 64.0)
     """Largest merged mass, in base masses (2: one merge level, as in the paper; the default 16
     allows four, which more than halves the LR count of the paper's scenes once they rest)."""
-    adaptive_split_offset: float = _f(0.22, 0.0, 1.0)
+    adaptive_split_offset: float = bounded_float(0.22, 0.0, 1.0)
     """A particle whose neighbours' solid-angle-weighted mean direction is longer than this is
     boundary (split): 0 when material surrounds it, about 0.3 on a flat free surface (see
     :func:`sim.kernels.adaptivity.classify`)."""
-    adaptive_surface_depth: float = _f(4.0, 0.0, 1e3)
+    adaptive_surface_depth: float = bounded_float(4.0, 0.0, 1e3)
     """The offset test applies only to particles whose top is within this many base radii of the
     top of the material above them; deeper ones are not near the free surface."""
-    adaptive_merge_offset: float = _f(0.15, 0.0, 1.0)
+    adaptive_merge_offset: float = bounded_float(0.15, 0.0, 1.0)
     """Only particles whose neighbours' mean direction (as above) is shorter than this merge."""
-    adaptive_planar_ratio: float = _f(0.08, 0.0, 1.0)
+    adaptive_planar_ratio: float = bounded_float(0.08, 0.0, 1.0)
     """Neighbourhoods flatter than this eigenvalue ratio are thin layers (boundary)."""
-    adaptive_isolated: int = _i(3, 0, 100)
+    adaptive_isolated: int = bounded_int(3, 0, 100)
     """Particles with at most this many neighbours (within 3 base radii) are isolated (boundary)."""
-    adaptive_merge_speed: float = _f(0.05, 0.0, 10.0)
+    adaptive_merge_speed: float = bounded_float(0.05, 0.0, 10.0)
     """Only particles slower than this, pairs whose velocities differ less, merge [m/s]."""
-    adaptive_bucket_reach: float = _f(3.0, 0.0, 100.0)
+    adaptive_bucket_reach: float = bounded_float(3.0, 0.0, 100.0)
     """Particles within this many base radii of the bucket, plus the distance the bucket moves
     until the next pass, are boundary (dimensionless)."""
-    adaptive_merge_room: float = _f(0.0, 0.0, 1e3)
+    adaptive_merge_room: float = bounded_float(0.0, 0.0, 1e3)
     """If positive, a pair merges only if the merged sphere overlaps every other neighbour of
     the pair by at most this many base radii (0: no limit)."""
-    adaptive_grade: float = _f(0.0, 0.0, 64.0)
+    adaptive_grade: float = bounded_float(0.0, 0.0, 64.0)
     """If positive, a pair merges only if its merged mass is at most this many times that of every
     particle touching either (0: no limit). 4 keeps merged particles small enough beside finer
     ones that these cannot drop through the gaps between them (full-scale ``compact_box`` /
     ``piling``, frames 100-300: 22 / 34 particle-frames faster than 0.3 m/s against 106 / 122
     without, fixed-mode ``piling`` 41) at 10 / 19 % more LR particles; 8: ``piling`` 28 at 10 %."""
-    adaptive_calm_time: float = _f(0.2, 0.0, 100.0)
+    adaptive_calm_time: float = bounded_float(0.2, 0.0, 100.0)
     """Only particles slower than ``adaptive_merge_speed`` for this long merge [s]: sand that has
     just stopped (a column about to collapse, a heap still settling) is left alone."""
-    adaptive_cooldown: float = _f(0.3, 0.0, 100.0)
+    adaptive_cooldown: float = bounded_float(0.3, 0.0, 100.0)
     """Time a merged particle must wait before it can split, and a split child before it can
     merge [s] (the change back; a merged particle can merge again at the next pass, so a resting
     interior reaches the largest mass within a few passes)."""
-    adaptive_settle_reach: float = _f(10.0, 0.0, 1e3)
+    adaptive_settle_reach: float = bounded_float(10.0, 0.0, 1e3)
     """During the frame after a pass, particles within about this many base radii of a changed
     particle gain no kinetic energy in a substep (they move, but keep the smaller of their old
     and new velocities): the packing settles into the change without velocity, the paper's
     energy-neutral step (see ``sim.kernels.pbd.update_velocities``); 0 for only the particles
     sharing an adaptivity grid cell with a change."""
-    adaptive_interval: int = _i(4, 1, 60)
+    adaptive_interval: int = bounded_int(4, 1, 60)
     """Frames from one adaptivity pass to the next (a pass runs after frames divisible by it); 4
     measured as good as 1 in counts, pile shape and energy, at less than half the cost."""
 
     # --- high-resolution grains --------------------------------------------------------------
-    hr_per_lr: int = _i(20, 0, 64)
+    hr_per_lr: int = bounded_int(20, 0, 64)
     """HR grains sampled per LR particle when a scene is built; 0 builds no grains."""
 
     def __post_init__(self) -> None:
