@@ -148,8 +148,9 @@ class ExcavationEnv(gym.Env, EzPickle):
             numba.set_num_threads(min(cfg.num_threads, numba.config.NUMBA_NUM_THREADS))
         self.layout = Layout.for_scale(cfg.scale)
         # plates keep one largest-particle diameter (plus 5 mm) from the floor, walls and divider,
-        # so no particle can be squeezed between the bucket and a fixed collider
-        r_max = sim.SimParams().radius * (sim.SimParams().adaptive_max_mass if cfg.adaptive else 1.0) ** (1 / 3)
+        # so no particle can be squeezed between the bucket and a fixed collider (episodes keep the
+        # default radius and merge limit)
+        r_max = sim.SimParams(adaptive=cfg.adaptive).max_radius
         self.workspace = Workspace(self.layout, clearance=2.0 * r_max + 0.005)
         self._start_x = self.workspace.clearance + self.layout.bucket[3] + 0.02
         self._n_lr = round(sim.scenes.FULL_COUNTS["excavator"] * cfg.scale)

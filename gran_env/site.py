@@ -92,9 +92,8 @@ def build_site(layout: Layout, params: sim.SimParams, rng: np.random.Generator, 
     length, width, height, thickness = layout.bucket
     bucket = sim.Bucket(length, width, height, thickness,
                         position=(start_x, layout.width / 2, float(x[:, 2].max()) + r + 0.1), pitch=0.0)  # fmt: skip
-    max_radius = r * (params.adaptive_max_mass if params.adaptive else 1.0) ** (1.0 / 3.0)
     s = sim.Simulator(params, domain_lo=np.zeros(3), domain_hi=np.array(layout.domain_hi), capacity=2 * len(x),
-                      obstacles=divider, bucket=bucket, max_radius=max_radius)  # fmt: skip
+                      obstacles=divider, bucket=bucket, max_radius=params.max_radius)  # fmt: skip
     s.rng = rng
     s.add_particles(x)
     s.enable_hr(hr_per_lr)

@@ -186,6 +186,11 @@ class SimParams:
         """Mass of a base-resolution LR particle [kg]."""
         return self.density * 4.0 / 3.0 * math.pi * self.radius**3
 
+    @property
+    def max_radius(self) -> float:
+        """Largest LR radius that can occur [m]: ``radius`` scaled to ``adaptive_max_mass`` if adaptive."""
+        return self.radius * (self.adaptive_max_mass if self.adaptive else 1.0) ** (1.0 / 3.0)
+
     @classmethod
     def field_names(cls) -> tuple[str, ...]:
         """Names of all parameters."""

@@ -36,7 +36,7 @@ def _piling(params: SimParams, rng: np.random.Generator, scale: float) -> Simula
     if x.shape[0] < n:
         raise AssertionError("column too small for the requested particle count")
     x = x + rng.uniform(-0.01 * r, 0.01 * r, size=x.shape)
-    sim = Simulator(params, domain_lo=lo, domain_hi=hi, capacity=2 * n, max_radius=_max_radius(params))
+    sim = Simulator(params, domain_lo=lo, domain_hi=hi, capacity=2 * n, max_radius=params.max_radius)
     sim.add_particles(x)
     return sim
 
@@ -53,7 +53,7 @@ def _compact_box(params: SimParams, rng: np.random.Generator, scale: float) -> S
     x[:, 2] += (x[:, 2] - r) * 0.15  # looser vertically: the block compacts as it settles
     x[:, :2] += rng.uniform(-0.15 * r, 0.15 * r, size=(x.shape[0], 2))
     x[:, :2] = np.clip(x[:, :2], r, side - r)
-    sim = Simulator(params, domain_lo=lo, domain_hi=hi, capacity=2 * x.shape[0], max_radius=_max_radius(params))
+    sim = Simulator(params, domain_lo=lo, domain_hi=hi, capacity=2 * x.shape[0], max_radius=params.max_radius)
     sim.add_particles(x)
     return sim
 
@@ -121,17 +121,12 @@ def _excavator(params: SimParams, rng: np.random.Generator, scale: float) -> Sim
     bucket = Bucket(length=0.3 * c, width=0.4 * c, height=0.25 * c, thickness=0.02,
                     position=(0.15 * c, lay["width"] / 2, lay["bed_height"] + 0.18), pitch=-0.3)  # fmt: skip
     sim = Simulator(params, domain_lo=lo, domain_hi=hi, capacity=2 * n, obstacles=divider, bucket=bucket,
-                    max_radius=_max_radius(params))  # fmt: skip
+                    max_radius=params.max_radius)  # fmt: skip
     sim.add_particles(x)
     sim.settle()  # the bed is at rest when the run starts
     sim.controller = scoop_controller(length_scale=c)
     del rng  # the close-packed bed is exact; kept for a uniform builder signature
     return sim
-
-
-def _max_radius(params: SimParams) -> float:
-    """Largest LR radius the scene may hold: that of the largest merged mass."""
-    return params.radius * (params.adaptive_max_mass if params.adaptive else 1.0) ** (1.0 / 3.0)
 
 
 _BUILDERS = {"piling": _piling, "compact_box": _compact_box, "excavator": _excavator}
