@@ -17,6 +17,7 @@ from gran_env.config import ExcavationConfig
 from gran_env.render import render_site
 from gran_env.site import Layout, Workspace, build_site
 from gran_env.tasks import DumpTask, Task
+from sim import rng_state
 
 #: Length of the bucket observation vector.
 BUCKET_OBS = 11
@@ -279,9 +280,7 @@ class ExcavationEnv(gym.Env, EzPickle):
         state["soil"] = np.array([p.friction_static, p.density])
         state["steps"] = np.array(self._steps, dtype=np.int64)
         state["diverged"] = np.array(self._diverged)
-        bg = self.np_random.bit_generator.state
-        state["np_random"] = np.array([str(bg["state"]["state"]), str(bg["state"]["inc"]),
-                                       str(bg["has_uint32"]), str(bg["uinteger"])])  # fmt: skip
+        state["np_random"] = rng_state.encode_text(self.np_random)
         return state
 
     def set_state(self, state: dict[str, np.ndarray]) -> None:
@@ -318,13 +317,9 @@ class ExcavationEnv(gym.Env, EzPickle):
         target.hr = sim.upsample.HRParticles(target, per_lr, rng)
         try:
             target.restore(snap)
-            bg = self.np_random.bit_generator.state
-            words = [str(w) for w in np.asarray(state["np_random"]).tolist()]
-            bg["state"]["state"], bg["state"]["inc"] = int(words[0]), int(words[1])
-            bg["has_uint32"], bg["uinteger"] = int(words[2]), int(words[3])
+            rng_state.decode_text_into(self.np_random, state["np_random"])
         except (ValueError, KeyError, IndexError, TypeError) as err:
             raise ValueError(f"set_state(): the state does not fit this env: {err}") from err
-        self.np_random.bit_generator.state = bg
         self.sim = target
         self.task.reset(self.sim, self.layout, cfg)
         self._measured = self.task.measure(self.sim)

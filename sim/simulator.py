@@ -8,6 +8,7 @@ from collections.abc import Callable
 
 import numpy as np
 
+from sim import rng_state
 from sim.adaptivity import Adaptivity
 from sim.bucket import Bucket
 from sim.errors import SimulationError
@@ -417,9 +418,7 @@ class Simulator:
         if self.bucket is not None:
             b = self.bucket
             snap["bucket"] = np.concatenate([b.position, [b.pitch], b.velocity, [b.pitch_rate]])
-        state = self.rng.bit_generator.state
-        snap["rng_state"] = np.array([state["state"]["state"], state["state"]["inc"]], dtype=object).astype(str)
-        snap["rng_extra"] = np.array([state["has_uint32"], state["uinteger"]], dtype=np.int64)
+        snap.update(rng_state.encode(self.rng))
         return snap
 
     def restore(self, snap: dict[str, np.ndarray]) -> None:
@@ -462,8 +461,4 @@ class Simulator:
             self.bucket.set_velocity(b[4:7], float(b[7]))
         self.time = t
         self.frame = int(np.asarray(snap["frame"]))
-        st = self.rng.bit_generator.state
-        st["state"]["state"] = int(snap["rng_state"][0])
-        st["state"]["inc"] = int(snap["rng_state"][1])
-        st["has_uint32"], st["uinteger"] = (int(v) for v in snap["rng_extra"])
-        self.rng.bit_generator.state = st
+        rng_state.decode_into(self.rng, snap)
