@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 
@@ -9,50 +10,36 @@ import numpy as np
 
 import sim
 from sim.lattice import close_packing
+from sim.site import SiteLayout, length_factor
 
 
 @dataclass(frozen=True)
-class Layout:
-    """Geometry of a site [m] for a given ``scale`` (lengths shrink with its cube root).
+class Layout(SiteLayout):
+    """The env's site [m]: a :class:`sim.site.SiteLayout` with the dump zone and the observed heights.
 
     Attributes:
-        bin_x: (0, x) extent of the soil bin. divider_x: x extent of the divider wall.
-        divider_height: its height. zone_x, zone_y: footprint of the dump zone (truck bed).
-        width: site width along y. bed_depth: mean soil depth. domain_hi: container corner.
-        bucket: (length, width, height, thickness) of the bucket.
+        zone_x, zone_y: footprint of the dump zone (truck bed) inside the dump area.
         max_height: top of the observed height range.
     """
 
-    bin_x: tuple[float, float]
-    divider_x: tuple[float, float]
-    divider_height: float
     zone_x: tuple[float, float]
     zone_y: tuple[float, float]
-    width: float
-    bed_depth: float
-    domain_hi: tuple[float, float, float]
-    bucket: tuple[float, float, float, float]
     max_height: float
 
     @classmethod
     def for_scale(cls, scale: float) -> Layout:
-        """The layout of a site whose bed holds about ``scale`` times 5,760 LR particles."""
-        c = scale ** (1.0 / 3.0)
-        bin_len, width, depth = 1.2 * c, 1.2 * c, 0.37 * c
-        d0, d1 = bin_len, bin_len + 0.05
-        zone = (d1 + 0.1 * c, d1 + 0.7 * c)
-        x_end = d1 + 0.8 * c
+        """The layout of a site whose bed holds about ``scale`` times 5,760 LR particles.
+
+        The divider's rise over the bed and the container's height shrink with the site.
+        """
+        c = length_factor(scale)
+        site = SiteLayout.for_scale(scale, divider_rise=0.1 * c, top=1.5 * c + 0.5)
+        d1 = site.divider_x[1]
         return cls(
-            bin_x=(0.0, bin_len),
-            divider_x=(d0, d1),
-            divider_height=depth + 0.1 * c,
-            zone_x=zone,
-            zone_y=(0.1 * width, 0.9 * width),
-            width=width,
-            bed_depth=depth,
-            domain_hi=(x_end, width, 1.5 * c + 0.5),
-            bucket=(0.3 * c, 0.4 * c, 0.25 * c, 0.02),
-            max_height=depth * 2.5,
+            **{f.name: getattr(site, f.name) for f in dataclasses.fields(SiteLayout)},
+            zone_x=(d1 + 0.1 * c, d1 + 0.7 * c),
+            zone_y=(0.1 * site.width, 0.9 * site.width),
+            max_height=site.bed_depth * 2.5,
         )
 
 
@@ -86,14 +73,11 @@ def build_site(layout: Layout, params: sim.SimParams, rng: np.random.Generator, 
     # exactly ``n_particles``: the lattice sites deepest below the random surface (a level set)
     depth_order = np.argsort(lattice[:, 2] + r - h, kind="stable")
     x = lattice[np.sort(depth_order[:n_particles])]
-    d0, d1 = layout.divider_x
-    divider = np.array([[(d0 + d1) / 2, layout.width / 2, layout.divider_height / 2,
-                         (d1 - d0) / 2, layout.width / 2, layout.divider_height / 2]])  # fmt: skip
     length, width, height, thickness = layout.bucket
     bucket = sim.Bucket(length, width, height, thickness,
                         position=(start_x, layout.width / 2, float(x[:, 2].max()) + r + 0.1), pitch=0.0)  # fmt: skip
     s = sim.Simulator(params, domain_lo=np.zeros(3), domain_hi=np.array(layout.domain_hi), capacity=2 * len(x),
-                      obstacles=divider, bucket=bucket, max_radius=params.max_radius)  # fmt: skip
+                      obstacles=layout.divider_box(), bucket=bucket, max_radius=params.max_radius)  # fmt: skip
     s.rng = rng
     s.add_particles(x)
     s.enable_hr(hr_per_lr)

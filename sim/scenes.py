@@ -17,6 +17,7 @@ from sim.bucket import Bucket
 from sim.lattice import close_packing, cubic_packing
 from sim.params import SimParams
 from sim.simulator import Simulator
+from sim.site import SiteLayout, length_factor
 
 #: LR particle counts of the paper's Table 1 at ``scale=1``.
 FULL_COUNTS = {"piling": 6460, "compact_box": 5760, "excavator": 5760}
@@ -89,43 +90,23 @@ def scoop_controller(cycle=SCOOP_CYCLE, length_scale: float = 1.0) -> Callable[[
     return control
 
 
-def excavator_layout(scale: float, radius: float) -> dict:
-    """Geometry of the excavator scene [m]: bin, divider wall, dump zone and domain."""
-    c = scale ** (1.0 / 3.0)
-    bin_len, width = 1.2 * c, 1.2 * c
-    wall = 0.05
-    dump_len = 0.8 * c
-    bed_h = 0.37 * c
-    return {
-        "bin": (0.0, bin_len),
-        "divider": (bin_len, bin_len + wall),
-        "dump": (bin_len + wall, bin_len + wall + dump_len),
-        "width": width,
-        "bed_height": bed_h,
-        "divider_height": bed_h + 0.1,
-        "domain_hi": (bin_len + wall + dump_len, width, 1.5),
-    }
-
-
 def _excavator(params: SimParams, rng: np.random.Generator, scale: float) -> Simulator:
-    """A close-packed soil bed in a bin beside a dump zone; a scripted bucket scoops through it."""
+    """A close-packed soil bed in a bin beside a dump zone; a scripted bucket scoops through it.
+
+    The bed is an exact close packing, settled at rest before the run (``rng`` is unused: every
+    builder takes the same arguments).
+    """
     r = params.radius
     n = max(8, round(FULL_COUNTS["excavator"] * scale))
-    lay = excavator_layout(scale, r)
-    lo, hi = np.zeros(3), np.array(lay["domain_hi"])
-    x = close_packing([0.0, 0.0, 0.0], [lay["bin"][1], lay["width"], 5.0], r)[:n]
-    d0, d1 = lay["divider"]
-    divider = np.array([[(d0 + d1) / 2, lay["width"] / 2, lay["divider_height"] / 2,
-                         (d1 - d0) / 2, lay["width"] / 2, lay["divider_height"] / 2]])  # fmt: skip
-    c = scale ** (1.0 / 3.0)
-    bucket = Bucket(length=0.3 * c, width=0.4 * c, height=0.25 * c, thickness=0.02,
-                    position=(0.15 * c, lay["width"] / 2, lay["bed_height"] + 0.18), pitch=-0.3)  # fmt: skip
-    sim = Simulator(params, domain_lo=lo, domain_hi=hi, capacity=2 * n, obstacles=divider, bucket=bucket,
-                    max_radius=params.max_radius)  # fmt: skip
+    lay = SiteLayout.for_scale(scale)
+    x = close_packing([0.0, 0.0, 0.0], [lay.bin_x[1], lay.width, 5.0], r)[:n]
+    c = length_factor(scale)
+    bucket = Bucket(*lay.bucket, position=(0.15 * c, lay.width / 2, lay.bed_depth + 0.18), pitch=-0.3)
+    sim = Simulator(params, domain_lo=np.zeros(3), domain_hi=np.array(lay.domain_hi), capacity=2 * n,
+                    obstacles=lay.divider_box(), bucket=bucket, max_radius=params.max_radius)  # fmt: skip
     sim.add_particles(x)
-    sim.settle()  # the bed is at rest when the run starts
+    sim.settle()
     sim.controller = scoop_controller(length_scale=c)
-    del rng  # the close-packed bed is exact; kept for a uniform builder signature
     return sim
 
 

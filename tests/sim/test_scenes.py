@@ -3,6 +3,7 @@ import pytest
 
 import sim
 from sim.scenes import FULL_COUNTS, repose_angle
+from sim.site import SiteLayout
 
 
 def test_full_scale_counts_match_the_paper():
@@ -45,3 +46,13 @@ def test_full_scale_pile_comes_to_rest_with_angle_of_repose_in_range():
     assert rested_at is not None and rested_at <= 5.0
     angle = repose_angle(s)
     assert 28.0 <= angle <= 38.0, angle
+
+
+def test_excavator_scene_is_built_on_the_site_layout():
+    s = sim.scenes.build("excavator", scale=0.1, hr_per_lr=0)
+    lay = SiteLayout.for_scale(0.1)
+    np.testing.assert_array_equal(s.obstacles, lay.divider_box())
+    np.testing.assert_array_equal(s.domain_hi, lay.domain_hi)
+    b = s.bucket
+    assert (b.length, b.width, b.height, b.thickness) == lay.bucket
+    assert np.all(s.lr.x[:, 0] < lay.bin_x[1])
