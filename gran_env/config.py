@@ -6,7 +6,10 @@ import dataclasses
 from dataclasses import dataclass, field
 from typing import Literal
 
-from sim.params import bounded_float, bounded_int, validate_fields
+from sim.params import SimParams, bounded_float, bounded_int, validate_fields
+
+#: The soil's kinetic friction coefficient as a fraction of its static one.
+KINETIC_FRICTION_RATIO = 0.75
 
 PRESETS: dict[str, dict] = {
     # small and quick: for training (about 1,000 LR particles, 8 HR grains each)
@@ -35,7 +38,7 @@ class ExcavationConfig:
     mound_height: float = bounded_float(0.3, 0.0, 1.0)
     """Largest mound height as a fraction of the mean bed depth (random per episode)."""
     friction_range: tuple[float, float] = (0.6, 0.9)
-    """Range of the soil's static friction coefficient drawn per episode (kinetic = 0.75 static)."""
+    """Range of the soil's static friction coefficient drawn per episode (kinetic: ``KINETIC_FRICTION_RATIO`` x)."""
     density_range: tuple[float, float] = (1400.0, 1900.0)
     """Range of the soil's particle density drawn per episode [kg/m^3]."""
 
@@ -110,6 +113,16 @@ class ExcavationConfig:
     def frames_per_step(self) -> int:
         """Simulator frames per env step."""
         return max(1, round(self.control_dt / self.frame_dt))
+
+    def sim_params(self, friction_static: float, density: float) -> SimParams:
+        """Simulator parameters of an episode whose soil has this static friction and density [kg/m^3].
+
+        Raises:
+            TypeError, ValueError: a value :class:`~sim.SimParams` rejects.
+        """
+        return SimParams(frame_dt=self.frame_dt, substeps=self.substeps, friction_static=friction_static,
+                         friction_kinetic=KINETIC_FRICTION_RATIO * friction_static, density=density,
+                         adaptive=self.adaptive)  # fmt: skip
 
     @classmethod
     def from_dict(cls, values: dict | None = None, preset: str | None = None) -> ExcavationConfig:

@@ -179,10 +179,7 @@ class ExcavationEnv(gym.Env, EzPickle):
         cfg = self.config
         rng = self.np_random
         mu = float(rng.uniform(*cfg.friction_range))
-        params = sim.SimParams(
-            frame_dt=cfg.frame_dt, substeps=cfg.substeps, friction_static=mu, friction_kinetic=0.75 * mu,
-            density=float(rng.uniform(*cfg.density_range)), adaptive=cfg.adaptive,
-        )  # fmt: skip
+        params = cfg.sim_params(mu, float(rng.uniform(*cfg.density_range)))
         site_rng = np.random.default_rng(rng.integers(2**63))
         self.sim = build_site(self.layout, params, site_rng, cfg.mound_height, cfg.hr_per_lr, self._n_lr,
                               self._start_x)  # fmt: skip
@@ -295,9 +292,7 @@ class ExcavationEnv(gym.Env, EzPickle):
             raise ValueError("set_state(): 'soil' must be (friction, density)")
         cfg = self.config
         try:
-            params = sim.SimParams(frame_dt=cfg.frame_dt, substeps=cfg.substeps, friction_static=float(soil[0]),
-                                   friction_kinetic=0.75 * float(soil[0]), density=float(soil[1]),
-                                   adaptive=cfg.adaptive)  # fmt: skip
+            params = cfg.sim_params(float(soil[0]), float(soil[1]))
         except (TypeError, ValueError) as err:
             raise ValueError(f"set_state(): bad soil parameters: {err}") from err
         snap = {k[4:]: v for k, v in state.items() if k.startswith("sim_")}
