@@ -229,8 +229,7 @@ class ExcavationEnv(gym.Env, EzPickle):
         if diverged:
             self._diverged = True
             obs = self._last_obs
-            terms = dict.fromkeys(("reward_dump", "reward_carry", "reward_spill", "reward_effort",
-                                   "reward_success", "reward_progress"), 0.0)  # fmt: skip
+            terms = dict.fromkeys(self.task.reward_terms, 0.0)
             info = self._get_info(terms)
             info["diverged"] = True
             return obs, 0.0, True, False, info

@@ -4,11 +4,15 @@ from __future__ import annotations
 
 import numpy as np
 
+#: Names of the dump task's reward terms, in the order :func:`dump_reward_terms` returns them.
+DUMP_REWARD_TERMS = ("reward_dump", "reward_carry", "reward_spill", "reward_effort", "reward_success",
+                     "reward_progress")  # fmt: skip
+
 
 def dump_reward_terms(before: dict, after: dict, action: np.ndarray, target: float, dump_weight: float,
                       carry_weight: float, spill_weight: float, effort_weight: float, success_bonus: float,
                       reached: bool, progress_weight: float = 0.0) -> dict[str, float]:  # fmt: skip
-    """Terms of the dump task's step reward (their sum is the reward).
+    """Terms of the dump task's step reward, keyed by :data:`DUMP_REWARD_TERMS` (their sum is the reward).
 
     With masses normalised by the target mass T:
 
@@ -23,11 +27,12 @@ def dump_reward_terms(before: dict, after: dict, action: np.ndarray, target: flo
       (potential-based shaping: it changes no optimal policy; off by default)
     """
     inv = 1.0 / target
-    return {
-        "reward_dump": dump_weight * (after["mass_dumped"] - before["mass_dumped"]) * inv,
-        "reward_carry": carry_weight * (after["mass_in_bucket"] - before["mass_in_bucket"]) * inv,
-        "reward_spill": -spill_weight * (after["mass_spilled"] - before["mass_spilled"]) * inv,
-        "reward_effort": -effort_weight * float(np.mean(np.square(action))),
-        "reward_success": success_bonus if reached else 0.0,
-        "reward_progress": progress_weight * (after["load_progress"] - before["load_progress"]) * inv,
-    }
+    values = (
+        dump_weight * (after["mass_dumped"] - before["mass_dumped"]) * inv,
+        carry_weight * (after["mass_in_bucket"] - before["mass_in_bucket"]) * inv,
+        -spill_weight * (after["mass_spilled"] - before["mass_spilled"]) * inv,
+        -effort_weight * float(np.mean(np.square(action))),
+        success_bonus if reached else 0.0,
+        progress_weight * (after["load_progress"] - before["load_progress"]) * inv,
+    )
+    return dict(zip(DUMP_REWARD_TERMS, values, strict=True))

@@ -11,7 +11,7 @@ from abc import ABC, abstractmethod
 
 import numpy as np
 
-from gran_env.rewards import dump_reward_terms
+from gran_env.rewards import DUMP_REWARD_TERMS, dump_reward_terms
 
 #: Masses are reported as multiples of 1 / MASS_GRID kg (a power of two, so sums are exact).
 MASS_GRID = 2.0**32
@@ -19,6 +19,9 @@ MASS_GRID = 2.0**32
 
 class Task(ABC):
     """Interface of a task (see the module docstring)."""
+
+    #: Names of the terms :meth:`reward` returns.
+    reward_terms: tuple[str, ...] = ()
 
     @abstractmethod
     def reset(self, sim, layout, config) -> None:
@@ -45,6 +48,8 @@ class DumpTask(Task):
     beside the zone or in flight outside both). The four masses therefore add up to the total,
     exactly: they are reported on a grid of 2^-32 kg, on which sums are exact in any order.
     """
+
+    reward_terms = DUMP_REWARD_TERMS
 
     def reset(self, sim, layout, config) -> None:
         """Set the nominal bucket load (inner volume times bulk density) and the target."""

@@ -10,6 +10,7 @@ from gymnasium.utils.env_checker import check_env as gym_check_env
 
 import gran_env  # noqa: F401
 from gran_env.config import ExcavationConfig
+from gran_env.rewards import DUMP_REWARD_TERMS
 
 VARIANTS = [
     {},
@@ -101,6 +102,15 @@ def test_corrupt_state_raises_and_env_survives(make_env):
         with pytest.raises(ValueError):
             env.unwrapped.set_state(bad)
     env.step(env.action_space.sample())
+
+
+def test_diverged_step_reports_every_reward_term_as_zero(make_env):
+    env = make_env()
+    env.reset(seed=0)
+    env.unwrapped.sim.lr.x[0] = np.nan
+    _, reward, terminated, truncated, info = env.step(np.zeros(3, dtype=np.float32))
+    assert info["diverged"] and terminated and not truncated and reward == 0.0
+    assert info["reward_terms"] == dict.fromkeys(DUMP_REWARD_TERMS, 0.0)
 
 
 def test_bad_actions_raise_and_env_stays_usable(make_env):

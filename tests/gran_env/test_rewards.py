@@ -1,7 +1,8 @@
 import numpy as np
 import pytest
 
-from gran_env.rewards import dump_reward_terms
+from gran_env.rewards import DUMP_REWARD_TERMS, dump_reward_terms
+from gran_env.tasks import DumpTask
 
 
 def _m(bucket=0.0, dumped=0.0, spilled=0.0, progress=0.0):
@@ -32,3 +33,8 @@ def test_progress_shaping_is_a_potential_difference():
     back = dump_reward_terms(_m(1.0, progress=0.7), _m(1.0, progress=0.2), a, 2.0, 0, 0, 0, 0, 0, False, 4.0)
     assert up["reward_progress"] + back["reward_progress"] == pytest.approx(0.0)
     assert dump_reward_terms(_m(), _m(progress=1.0), a, 1.0, 0, 0, 0, 0, 0, False)["reward_progress"] == 0.0
+
+
+def test_terms_are_the_declared_ones_in_order():
+    terms = dump_reward_terms(_m(), _m(), np.zeros(3), 1.0, 1, 1, 1, 1, 1, False, 1)
+    assert tuple(terms) == DUMP_REWARD_TERMS == DumpTask.reward_terms
