@@ -102,7 +102,7 @@ def evaluate_against_baselines(model, episodes: int, out: pathlib.Path, extra: d
         if env not in scripted:
             scripted[env] = ScriptedExcavator(env)
         ctrl = scripted[env]
-        if env.unwrapped._steps == 0:
+        if env.unwrapped.elapsed_steps == 0:
             ctrl.reset()
         return ctrl.act()
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 from collections.abc import Mapping
+from types import MappingProxyType
 from typing import Any
 
 import gymnasium as gym
@@ -267,6 +268,18 @@ class ExcavationEnv(gym.Env, EzPickle):
             self._window = None
 
     # ------------------------------------------------------------------ state
+    @property
+    def measurements(self) -> Mapping[str, float]:
+        """The task's measurement of the site after the last reset or step (read-only; masses in kg)."""
+        if self._measured is None:
+            raise RuntimeError("call reset() before reading measurements")
+        return MappingProxyType(self._measured)
+
+    @property
+    def elapsed_steps(self) -> int:
+        """Env steps since the last reset (or those of the state :meth:`set_state` restored)."""
+        return self._steps
+
     def get_state(self) -> dict[str, np.ndarray]:
         """The full episode state as plain numpy arrays (no pickle): simulator, counters, generator."""
         if self.sim is None:

@@ -47,7 +47,7 @@ class ScriptedExcavator:
         x, y, z = b.position
         pitch = b.pitch
         dig_x, dig_z, lift_z, dump_x, lane_y, drag_end = self._targets()
-        load = e._measured["mass_in_bucket"] / e.task.nominal_load
+        load = e.measurements["mass_in_bucket"] / e.task.nominal_load
         vx = vy = vz = rate = 0.0
 
         def toward(cur, goal, gain=6.0):

@@ -104,6 +104,17 @@ def test_corrupt_state_raises_and_env_survives(make_env):
     env.step(env.action_space.sample())
 
 
+def test_measurements_and_elapsed_steps_are_read_only_views(make_env):
+    env = make_env()
+    _, info = env.reset(seed=0)
+    e = env.unwrapped
+    assert e.elapsed_steps == 0 and dict(e.measurements) == {k: info[k] for k in e.measurements}
+    with pytest.raises(TypeError):
+        e.measurements["mass_dumped"] = 1.0
+    _, _, _, _, info = env.step(env.action_space.sample())
+    assert e.elapsed_steps == 1 and e.measurements["mass_in_bucket"] == info["mass_in_bucket"]
+
+
 def test_diverged_step_reports_every_reward_term_as_zero(make_env):
     env = make_env()
     env.reset(seed=0)
