@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 
-from sim.kernels.geometry import rigid_sdf_points, substep_poses
+from sim.kernels.geometry import substep_poses
 
 
 def pitch_rotation(pitch: float, out: np.ndarray | None = None) -> np.ndarray:
@@ -117,13 +117,6 @@ class Bucket:
         """Advance the pose to the end of the substep prepared by :meth:`begin_substep`."""
         self.position[:] = self.trans1
         self.pitch += self.pitch_rate * self._dt
-
-    def signed_distance(self, x: np.ndarray) -> np.ndarray:
-        """Signed distance [m] of points ``x`` (k, 3) to the plates at the current pose, (k,)."""
-        x = np.ascontiguousarray(x, dtype=np.float64)
-        out = np.empty(x.shape[0])
-        rigid_sdf_points(x, x.shape[0], self.boxes, self.rotation, self.position, out)
-        return out
 
     def to_body(self, x: np.ndarray) -> np.ndarray:
         """Points ``x`` (k, 3) [m] expressed in the body frame, (k, 3)."""

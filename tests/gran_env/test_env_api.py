@@ -147,7 +147,7 @@ def test_config_validation_names_the_problem():
         gym.make("GranEnv/Excavate-v0", preset="huge")
 
 
-def test_mass_bookkeeping_over_random_steps(make_env):
+def test_mass_bookkeeping_over_random_steps(make_env, plate_distance):
     env = make_env(max_episode_steps=2000)
     obs, info = env.reset(seed=1)
     total0 = info["total_mass"]
@@ -163,7 +163,7 @@ def test_mass_bookkeeping_over_random_steps(make_env):
         if term or trunc:
             obs, info = env.reset()
     s = env.unwrapped.sim
-    assert np.all(s.bucket.signed_distance(s.lr.x) >= s.lr.radius * 0.99)
+    assert np.all(plate_distance(s.bucket, s.lr.x) >= s.lr.radius * 0.99)
     assert np.all(s.lr.x[:, 2] >= s.lr.radius - 1e-9)
 
 
@@ -241,7 +241,7 @@ def test_human_mode_names_the_extra_when_pygame_is_missing(monkeypatch):
     env.close()
 
 
-def test_adaptive_env_keeps_its_contracts_and_merges(make_env):
+def test_adaptive_env_keeps_its_contracts_and_merges(make_env, plate_distance):
     """``adaptive=True``: checker, seeded bit-identical rollouts, mass bookkeeping, no particle
     inside the bucket or the floor, fewer LR particles (under 60 % once the bed rests)."""
     env = make_env(adaptive=True)
@@ -269,7 +269,7 @@ def test_adaptive_env_keeps_its_contracts_and_merges(make_env):
         runs.append(trace)
         s = env.unwrapped.sim
         assert s.lr.n < n0 and max(s.stats()["n_lr_per_level"]) >= 1
-        assert np.all(s.bucket.signed_distance(s.lr.x) >= s.lr.radius * 0.99)
+        assert np.all(plate_distance(s.bucket, s.lr.x) >= s.lr.radius * 0.99)
         assert np.all(s.lr.x[:, 2] >= s.lr.radius - 1e-9)
     for (h0, r0), (h1, r1) in zip(*runs, strict=True):
         assert np.array_equal(h0, h1) and r0 == r1

@@ -153,7 +153,7 @@ def test_no_particle_leaves_the_container_or_sinks_in_the_floor(name):
 
 
 @pytest.mark.parametrize("speed", [0.5, 1.0])
-def test_bucket_dragged_through_bed_leaves_no_particle_inside_a_plate(speed):
+def test_bucket_dragged_through_bed_leaves_no_particle_inside_a_plate(speed, plate_distance):
     s = sim.scenes.build("excavator", scale=0.2)
     s.controller = None
     b = s.bucket
@@ -163,7 +163,7 @@ def test_bucket_dragged_through_bed_leaves_no_particle_inside_a_plate(speed):
     inside_plate = 0
     for _ in range(int(0.25 / speed * 60)):  # stays clear of the divider wall
         s.step(1)
-        phi = b.signed_distance(s.lr.x)
+        phi = plate_distance(b, s.lr.x)
         inside_plate += int(np.sum(phi < s.lr.radius * 0.99))
         assert np.all(s.lr.x[:, 2] - s.lr.radius >= -1e-12)
     assert inside_plate == 0

@@ -20,7 +20,7 @@ def test_sampling_puts_per_lr_grains_inside_each_lr_sphere():
 
 
 @pytest.mark.parametrize("name", sim.scenes.NAMES)
-def test_grain_count_constant_inside_domain_and_out_of_the_bucket(name):
+def test_grain_count_constant_inside_domain_and_out_of_the_bucket(name, plate_distance):
     s = sim.scenes.build(name, scale=0.1)
     n = s.hr.n
     for _ in range(45):
@@ -32,7 +32,7 @@ def test_grain_count_constant_inside_domain_and_out_of_the_bucket(name):
         assert np.all(h.x[:, :2] >= s.domain_lo[:2] + h.radius - 1e-12)
         assert np.all(h.x[:, :2] <= s.domain_hi[:2] - h.radius + 1e-12)
         if s.bucket is not None:
-            assert np.all(s.bucket.signed_distance(h.x) >= h.radius * (1 - 1e-9))
+            assert np.all(plate_distance(s.bucket, h.x) >= h.radius * (1 - 1e-9))
     assert s.stats()["n_hr"] == n
     assert s.timings_ms["hr_update"] > 0
 
