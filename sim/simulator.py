@@ -378,10 +378,6 @@ class Simulator:
         counts = np.bincount(self.state.level[: self.state.n].astype(np.int64), minlength=1)
         return {lvl: int(c) for lvl, c in enumerate(counts)}
 
-    def mean_kinetic_energy_threshold(self, speed: float = 0.01) -> float:
-        """Kinetic energy per base particle moving at ``speed`` [m/s] [J]: the 'at rest' threshold."""
-        return 0.5 * self.params.base_mass * speed * speed
-
     def surface_heights(self, bounds, shape) -> np.ndarray:
         """LR surface: highest point of the union of LR spheres over each cell, (nx, ny) float64 [m].
 

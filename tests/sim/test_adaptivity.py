@@ -213,7 +213,7 @@ def test_settled_pile_stays_settled_when_adaptivity_starts():
     for _ in range(150):
         s.step(1)
         energy.append(s.kinetic_energy() / s.lr.n)
-    assert np.median(energy[-60:]) < s.mean_kinetic_energy_threshold(0.01)
+    assert np.median(energy[-60:]) < 0.5 * s.params.base_mass * 0.01 * 0.01  # a base particle at 1 cm/s
     assert abs(sim.scenes.repose_angle(s) - angle0) < 3.0
     assert s.lr.n < 0.6 * n0
 

@@ -37,7 +37,7 @@ def test_same_seed_is_bit_identical_with_one_and_two_threads(name, threads):
 def test_full_scale_pile_comes_to_rest_with_angle_of_repose_in_range():
     """Column collapse: mean KE per particle below that of a base particle at 1 cm/s within 5 s."""
     s = sim.scenes.build("piling")
-    threshold = s.mean_kinetic_energy_threshold(0.01)
+    threshold = 0.5 * s.params.base_mass * 0.01 * 0.01  # KE of a base particle at 1 cm/s [J]
     rested_at = None
     for frame in range(300):
         s.step(1)
