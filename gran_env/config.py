@@ -38,7 +38,7 @@ class ExcavationConfig:
     mound_height: float = bounded_float(0.3, 0.0, 1.0)
     """Largest mound height as a fraction of the mean bed depth (random per episode)."""
     friction_range: tuple[float, float] = (0.6, 0.9)
-    """Range of the soil's static friction coefficient drawn per episode (kinetic: ``KINETIC_FRICTION_RATIO`` x)."""
+    """Range of the soil's static friction coefficient drawn per episode (kinetic: times ``KINETIC_FRICTION_RATIO``)."""
     density_range: tuple[float, float] = (1400.0, 1900.0)
     """Range of the soil's particle density drawn per episode [kg/m^3]."""
 
@@ -78,7 +78,7 @@ class ExcavationConfig:
     progress_weight: float = bounded_float(5.0, 0.0, 1e3)
     """Potential-based shaping (0 = off): reward per target of change in load * progress, where
     progress in [0, 1] rises with the bucket's height over the divider and its way to the zone.
-    Without it PPO does not learn the dig-lift-carry-tip sequence in 100k steps (README, Training)."""
+    It pays for carrying a load toward the zone, which the dump reward pays only once it is tipped."""
 
     # --- runtime ---------------------------------------------------------------------------------
     num_threads: int = bounded_int(0, 0, 256)

@@ -106,8 +106,8 @@ class ExcavationEnv(gym.Env, EzPickle):
     ``info["reward_terms"]`` holds every term; they sum to the reward.
 
     ## Starting State
-    A close-packed bed cut at a random surface (at rest by construction), the bucket above the
-    bin's near end, level.
+    A close-packed bed cut at a random surface, not settled (it compresses under gravity during
+    the first steps), and the bucket above the bin's near end, level.
 
     ## Episode End
     ### Termination

@@ -63,9 +63,9 @@ def build_site(layout: Layout, params: sim.SimParams, rng: np.random.Generator, 
     """A site: close-packed soil under a random surface, and the bucket.
 
     The bed is a hexagonal close packing cut at the random surface; it holds exactly
-    ``n_particles`` LR particles. It is not settled by simulation (that would cost about 0.1 s
-    per reset at the fast preset): under gravity it compresses by about 3 mm within the first
-    0.3 s. The bucket starts level above the bed at x = ``start_x``.
+    ``n_particles`` LR particles. It is not settled by simulation (that would add the settling
+    frames to every reset), so it compresses under gravity during its first frames. The bucket starts level
+    above the bed at x = ``start_x``.
     """
     r = params.radius
     lattice = close_packing([layout.bin_x[0], 0.0, 0.0], [layout.bin_x[1], layout.width, 2.5 * layout.bed_depth], r)

@@ -108,8 +108,8 @@ class SimParams:
     adaptive: bool = field(default=False)
     """Merge interior LR particles and split boundary ones (fixed mode if False)."""
     adaptive_max_mass: float = bounded_float(16.0, 1.0, 64.0)
-    """Largest merged mass, in base masses (2: one merge level, as in the paper; the default 16
-    allows four, which more than halves the LR count of the paper's scenes once they rest)."""
+    """Largest merged mass, in base masses (dimensionless); each merge level doubles the mass, so 2
+    allows one level (the paper's) and 16 four."""
     adaptive_split_offset: float = bounded_float(0.22, 0.0, 1.0)
     """A particle whose neighbours' solid-angle-weighted mean direction is longer than this is
     boundary (split): 0 when material surrounds it, about 0.3 on a flat free surface (see
@@ -133,10 +133,8 @@ class SimParams:
     the pair by at most this many base radii (0: no limit)."""
     adaptive_grade: float = bounded_float(0.0, 0.0, 64.0)
     """If positive, a pair merges only if its merged mass is at most this many times that of every
-    particle touching either (0: no limit). 4 keeps merged particles small enough beside finer
-    ones that these cannot drop through the gaps between them (full-scale ``compact_box`` /
-    ``piling``, frames 100-300: 22 / 34 particle-frames faster than 0.3 m/s against 106 / 122
-    without, fixed-mode ``piling`` 41) at 10 / 19 % more LR particles; 8: ``piling`` 28 at 10 %."""
+    particle touching either (dimensionless; 0: no limit): much finer particles beside a merged
+    one could drop through the gaps between it and its neighbours."""
     adaptive_calm_time: float = bounded_float(0.2, 0.0, 100.0)
     """Only particles slower than ``adaptive_merge_speed`` for this long merge [s]: sand that has
     just stopped (a column about to collapse, a heap still settling) is left alone."""
@@ -151,8 +149,8 @@ class SimParams:
     energy-neutral step (see ``sim.kernels.pbd.update_velocities``); 0 for only the particles
     sharing an adaptivity grid cell with a change."""
     adaptive_interval: int = bounded_int(4, 1, 60)
-    """Frames from one adaptivity pass to the next (a pass runs after frames divisible by it); 4
-    measured as good as 1 in counts, pile shape and energy, at less than half the cost."""
+    """Frames from one adaptivity pass to the next (a pass runs after each frame whose number is
+    divisible by it): a pass costs more than a frame, and the packing changes little in between."""
 
     # --- high-resolution grains --------------------------------------------------------------
     hr_per_lr: int = bounded_int(20, 0, 64)
