@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 from collections.abc import Mapping
+from types import MappingProxyType
 from typing import Any
 
 import gymnasium as gym
@@ -17,6 +18,7 @@ from gran_env.config import ExcavationConfig
 from gran_env.render import render_site
 from gran_env.site import Layout, Workspace, build_site
 from gran_env.tasks import DumpTask, Task
+from sim import rng_state
 
 #: Length of the bucket observation vector.
 BUCKET_OBS = 11
@@ -104,8 +106,8 @@ class ExcavationEnv(gym.Env, EzPickle):
     ``info["reward_terms"]`` holds every term; they sum to the reward.
 
     ## Starting State
-    A close-packed bed cut at a random surface (at rest by construction), the bucket above the
-    bin's near end, level.
+    A close-packed bed cut at a random surface, not settled (it compresses under gravity during
+    the first steps), and the bucket above the bin's near end, level.
 
     ## Episode End
     ### Termination
@@ -148,8 +150,9 @@ class ExcavationEnv(gym.Env, EzPickle):
             numba.set_num_threads(min(cfg.num_threads, numba.config.NUMBA_NUM_THREADS))
         self.layout = Layout.for_scale(cfg.scale)
         # plates keep one largest-particle diameter (plus 5 mm) from the floor, walls and divider,
-        # so no particle can be squeezed between the bucket and a fixed collider
-        r_max = sim.SimParams().radius * (sim.SimParams().adaptive_max_mass if cfg.adaptive else 1.0) ** (1 / 3)
+        # so no particle can be squeezed between the bucket and a fixed collider (episodes keep the
+        # default radius and merge limit)
+        r_max = sim.SimParams(adaptive=cfg.adaptive).max_radius
         self.workspace = Workspace(self.layout, clearance=2.0 * r_max + 0.005)
         self._start_x = self.workspace.clearance + self.layout.bucket[3] + 0.02
         self._n_lr = round(sim.scenes.FULL_COUNTS["excavator"] * cfg.scale)
@@ -177,10 +180,7 @@ class ExcavationEnv(gym.Env, EzPickle):
         cfg = self.config
         rng = self.np_random
         mu = float(rng.uniform(*cfg.friction_range))
-        params = sim.SimParams(
-            frame_dt=cfg.frame_dt, substeps=cfg.substeps, friction_static=mu, friction_kinetic=0.75 * mu,
-            density=float(rng.uniform(*cfg.density_range)), adaptive=cfg.adaptive,
-        )  # fmt: skip
+        params = cfg.sim_params(mu, float(rng.uniform(*cfg.density_range)))
         site_rng = np.random.default_rng(rng.integers(2**63))
         self.sim = build_site(self.layout, params, site_rng, cfg.mound_height, cfg.hr_per_lr, self._n_lr,
                               self._start_x)  # fmt: skip
@@ -230,8 +230,7 @@ class ExcavationEnv(gym.Env, EzPickle):
         if diverged:
             self._diverged = True
             obs = self._last_obs
-            terms = dict.fromkeys(("reward_dump", "reward_carry", "reward_spill", "reward_effort",
-                                   "reward_success", "reward_progress"), 0.0)  # fmt: skip
+            terms = dict.fromkeys(self.task.reward_terms, 0.0)
             info = self._get_info(terms)
             info["diverged"] = True
             return obs, 0.0, True, False, info
@@ -269,6 +268,18 @@ class ExcavationEnv(gym.Env, EzPickle):
             self._window = None
 
     # ------------------------------------------------------------------ state
+    @property
+    def measurements(self) -> Mapping[str, float]:
+        """The task's measurement of the site after the last reset or step (read-only; masses in kg)."""
+        if self._measured is None:
+            raise RuntimeError("call reset() before reading measurements")
+        return MappingProxyType(self._measured)
+
+    @property
+    def elapsed_steps(self) -> int:
+        """Env steps since the last reset (or those of the state :meth:`set_state` restored)."""
+        return self._steps
+
     def get_state(self) -> dict[str, np.ndarray]:
         """The full episode state as plain numpy arrays (no pickle): simulator, counters, generator."""
         if self.sim is None:
@@ -278,9 +289,7 @@ class ExcavationEnv(gym.Env, EzPickle):
         state["soil"] = np.array([p.friction_static, p.density])
         state["steps"] = np.array(self._steps, dtype=np.int64)
         state["diverged"] = np.array(self._diverged)
-        bg = self.np_random.bit_generator.state
-        state["np_random"] = np.array([str(bg["state"]["state"]), str(bg["state"]["inc"]),
-                                       str(bg["has_uint32"]), str(bg["uinteger"])])  # fmt: skip
+        state["np_random"] = rng_state.encode_text(self.np_random)
         return state
 
     def set_state(self, state: dict[str, np.ndarray]) -> None:
@@ -295,9 +304,7 @@ class ExcavationEnv(gym.Env, EzPickle):
             raise ValueError("set_state(): 'soil' must be (friction, density)")
         cfg = self.config
         try:
-            params = sim.SimParams(frame_dt=cfg.frame_dt, substeps=cfg.substeps, friction_static=float(soil[0]),
-                                   friction_kinetic=0.75 * float(soil[0]), density=float(soil[1]),
-                                   adaptive=cfg.adaptive)  # fmt: skip
+            params = cfg.sim_params(float(soil[0]), float(soil[1]))
         except (TypeError, ValueError) as err:
             raise ValueError(f"set_state(): bad soil parameters: {err}") from err
         snap = {k[4:]: v for k, v in state.items() if k.startswith("sim_")}
@@ -317,13 +324,9 @@ class ExcavationEnv(gym.Env, EzPickle):
         target.hr = sim.upsample.HRParticles(target, per_lr, rng)
         try:
             target.restore(snap)
-            bg = self.np_random.bit_generator.state
-            words = [str(w) for w in np.asarray(state["np_random"]).tolist()]
-            bg["state"]["state"], bg["state"]["inc"] = int(words[0]), int(words[1])
-            bg["has_uint32"], bg["uinteger"] = int(words[2]), int(words[3])
+            rng_state.decode_text_into(self.np_random, state["np_random"])
         except (ValueError, KeyError, IndexError, TypeError) as err:
             raise ValueError(f"set_state(): the state does not fit this env: {err}") from err
-        self.np_random.bit_generator.state = bg
         self.sim = target
         self.task.reset(self.sim, self.layout, cfg)
         self._measured = self.task.measure(self.sim)

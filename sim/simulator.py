@@ -8,6 +8,7 @@ from collections.abc import Callable
 
 import numpy as np
 
+from sim import rng_state
 from sim.adaptivity import Adaptivity
 from sim.bucket import Bucket
 from sim.errors import SimulationError
@@ -297,10 +298,6 @@ class Simulator:
         counts = np.bincount(self.state.level[: self.state.n].astype(np.int64), minlength=1)
         return {lvl: int(c) for lvl, c in enumerate(counts)}
 
-    def mean_kinetic_energy_threshold(self, speed: float = 0.01) -> float:
-        """Kinetic energy per base particle moving at ``speed`` [m/s] [J]: the 'at rest' threshold."""
-        return 0.5 * self.params.base_mass * speed * speed
-
     def surface_heights(self, bounds, shape) -> np.ndarray:
         """LR surface: highest point of the union of LR spheres over each cell, (nx, ny) float64 [m].
 
@@ -337,9 +334,7 @@ class Simulator:
         if self.bucket is not None:
             b = self.bucket
             snap["bucket"] = np.concatenate([b.position, [b.pitch], b.velocity, [b.pitch_rate]])
-        state = self.rng.bit_generator.state
-        snap["rng_state"] = np.array([state["state"]["state"], state["state"]["inc"]], dtype=object).astype(str)
-        snap["rng_extra"] = np.array([state["has_uint32"], state["uinteger"]], dtype=np.int64)
+        snap.update(rng_state.encode(self.rng))
         return snap
 
     def restore(self, snap: dict[str, np.ndarray]) -> None:
@@ -378,8 +373,4 @@ class Simulator:
             self.bucket.set_velocity(b[4:7], float(b[7]))
         self.time = t
         self.frame = int(np.asarray(snap["frame"]))
-        st = self.rng.bit_generator.state
-        st["state"]["state"] = int(snap["rng_state"][0])
-        st["state"]["inc"] = int(snap["rng_state"][1])
-        st["has_uint32"], st["uinteger"] = (int(v) for v in snap["rng_extra"])
-        self.rng.bit_generator.state = st
+        rng_state.decode_into(self.rng, snap)

@@ -10,6 +10,7 @@ from gymnasium.utils.env_checker import check_env as gym_check_env
 
 import gran_env  # noqa: F401
 from gran_env.config import ExcavationConfig
+from gran_env.rewards import DUMP_REWARD_TERMS
 
 VARIANTS = [
     {},
@@ -103,6 +104,26 @@ def test_corrupt_state_raises_and_env_survives(make_env):
     env.step(env.action_space.sample())
 
 
+def test_measurements_and_elapsed_steps_are_read_only_views(make_env):
+    env = make_env()
+    _, info = env.reset(seed=0)
+    e = env.unwrapped
+    assert e.elapsed_steps == 0 and dict(e.measurements) == {k: info[k] for k in e.measurements}
+    with pytest.raises(TypeError):
+        e.measurements["mass_dumped"] = 1.0
+    _, _, _, _, info = env.step(env.action_space.sample())
+    assert e.elapsed_steps == 1 and e.measurements["mass_in_bucket"] == info["mass_in_bucket"]
+
+
+def test_diverged_step_reports_every_reward_term_as_zero(make_env):
+    env = make_env()
+    env.reset(seed=0)
+    env.unwrapped.sim.lr.x[0] = np.nan
+    _, reward, terminated, truncated, info = env.step(np.zeros(3, dtype=np.float32))
+    assert info["diverged"] and terminated and not truncated and reward == 0.0
+    assert info["reward_terms"] == dict.fromkeys(DUMP_REWARD_TERMS, 0.0)
+
+
 def test_bad_actions_raise_and_env_stays_usable(make_env):
     env = make_env()
     with pytest.raises(Exception, match="reset"):
@@ -126,7 +147,7 @@ def test_config_validation_names_the_problem():
         gym.make("GranEnv/Excavate-v0", preset="huge")
 
 
-def test_mass_bookkeeping_over_random_steps(make_env):
+def test_mass_bookkeeping_over_random_steps(make_env, plate_distance):
     env = make_env(max_episode_steps=2000)
     obs, info = env.reset(seed=1)
     total0 = info["total_mass"]
@@ -142,7 +163,7 @@ def test_mass_bookkeeping_over_random_steps(make_env):
         if term or trunc:
             obs, info = env.reset()
     s = env.unwrapped.sim
-    assert np.all(s.bucket.signed_distance(s.lr.x) >= s.lr.radius * 0.99)
+    assert np.all(plate_distance(s.bucket, s.lr.x) >= s.lr.radius * 0.99)
     assert np.all(s.lr.x[:, 2] >= s.lr.radius - 1e-9)
 
 
@@ -220,7 +241,7 @@ def test_human_mode_names_the_extra_when_pygame_is_missing(monkeypatch):
     env.close()
 
 
-def test_adaptive_env_keeps_its_contracts_and_merges(make_env):
+def test_adaptive_env_keeps_its_contracts_and_merges(make_env, plate_distance):
     """``adaptive=True``: checker, seeded bit-identical rollouts, mass bookkeeping, no particle
     inside the bucket or the floor, fewer LR particles (under 60 % once the bed rests)."""
     env = make_env(adaptive=True)
@@ -248,7 +269,7 @@ def test_adaptive_env_keeps_its_contracts_and_merges(make_env):
         runs.append(trace)
         s = env.unwrapped.sim
         assert s.lr.n < n0 and max(s.stats()["n_lr_per_level"]) >= 1
-        assert np.all(s.bucket.signed_distance(s.lr.x) >= s.lr.radius * 0.99)
+        assert np.all(plate_distance(s.bucket, s.lr.x) >= s.lr.radius * 0.99)
         assert np.all(s.lr.x[:, 2] >= s.lr.radius - 1e-9)
     for (h0, r0), (h1, r1) in zip(*runs, strict=True):
         assert np.array_equal(h0, h1) and r0 == r1
