@@ -79,7 +79,9 @@ class ExcavationConfig:
 
     # --- runtime ---------------------------------------------------------------------------------
     num_threads: int = _i(0, 0, 256)
-    """Numba threads for this process (0 keeps the current setting); one per worker in vector envs."""
+    """Numba threads (0 keeps the current setting); one per worker in vector envs. Applied at every
+    ``reset`` and ``step`` in the thread that calls them (numba's count is per thread), never at
+    construction, so a forked vector-env worker starts its own thread pool."""
 
     def __post_init__(self) -> None:
         validate_fields(self)

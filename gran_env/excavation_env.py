@@ -144,8 +144,6 @@ class ExcavationEnv(gym.Env, EzPickle):
         self.metadata = {**self.metadata, "render_fps": round(1.0 / (cfg.frames_per_step * cfg.frame_dt))}
         self.task = task if task is not None else DumpTask()
         self.episode_steps = episode_steps
-        if cfg.num_threads:
-            numba.set_num_threads(min(cfg.num_threads, numba.config.NUMBA_NUM_THREADS))
         self.layout = Layout.for_scale(cfg.scale)
         # plates keep one largest-particle diameter (plus 5 mm) from the floor, walls and divider,
         # so no particle can be squeezed between the bucket and a fixed collider
@@ -173,6 +171,7 @@ class ExcavationEnv(gym.Env, EzPickle):
     # ------------------------------------------------------------------ gymnasium API
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         """Draw a new site from ``self.np_random`` and return ``(obs, info)``."""
+        self._apply_num_threads()
         super().reset(seed=seed)
         cfg = self.config
         rng = self.np_random
@@ -200,6 +199,7 @@ class ExcavationEnv(gym.Env, EzPickle):
         """Advance ``control_dt`` with the bucket moving as ``action`` says."""
         if self.sim is None:
             raise RuntimeError("call reset() before step()")
+        self._apply_num_threads()
         a = np.asarray(action, dtype=np.float64)
         if a.shape != self.action_space.shape:
             raise ValueError(f"action must have shape {self.action_space.shape}, got {a.shape}")
@@ -332,6 +332,19 @@ class ExcavationEnv(gym.Env, EzPickle):
         self._last_obs = None
 
     # ------------------------------------------------------------------ helpers
+    def _apply_num_threads(self) -> None:
+        """Set numba's thread count to ``config.num_threads`` (if nonzero) in the calling thread.
+
+        Called by :meth:`reset` and :meth:`step`, never by the constructor: setting the count
+        starts numba's thread pool, and a GNU OpenMP pool started in a parent process makes
+        every forked child that runs a parallel kernel abort. A vector env builds one env in the
+        parent only to read its spaces, so the pool starts in the worker that steps the env.
+        The count is per thread in numba, so it is applied in whichever thread steps.
+        """
+        n = self.config.num_threads
+        if n:
+            numba.set_num_threads(min(n, numba.config.NUMBA_NUM_THREADS))
+
     def _get_obs(self) -> dict[str, np.ndarray]:
         cfg, lay, s = self.config, self.layout, self.sim
         h = s.heightmap((0.0, 0.0, lay.domain_hi[0], lay.width), self._map_shape)

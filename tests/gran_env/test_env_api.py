@@ -1,6 +1,9 @@
 """The env against Gymnasium's and stable-baselines3's checkers, seeding, state, vector envs."""
 
+import os
 import pickle
+import subprocess
+import sys
 import warnings
 
 import gymnasium as gym
@@ -159,6 +162,54 @@ def test_pickle_and_async_vector_env():
     obs, r, term, trunc, _ = vec.step(vec.action_space.sample())
     assert r.shape == (2,)
     vec.close()
+
+
+def _run_python(code: str, timeout: float = 120.0, **env_vars) -> subprocess.CompletedProcess:
+    env = {**os.environ, **env_vars}
+    return subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=timeout, env=env)
+
+
+def test_async_vector_env_with_the_default_fork_context():
+    """The README's ``make_vec(..., vectorization_mode="async", num_threads=1)``: forked workers
+    reset and step; the parent never starts numba's thread pool (a GNU OpenMP pool in the parent
+    makes a forked child abort)."""
+    code = (
+        "import gymnasium as gym, gran_env\n"
+        "from numba.np.ufunc import parallel\n"
+        "v = gym.make_vec('GranEnv/Excavate-v0', num_envs=2, vectorization_mode='async', num_threads=1,"
+        " scale=0.05)\n"
+        "obs, _ = v.reset(seed=0)\n"
+        "assert obs['heightmap'].shape == (2, 1, 64, 64)\n"
+        "obs, r, term, trunc, _ = v.step(v.action_space.sample())\n"
+        "assert r.shape == (2,)\n"
+        "v.close()\n"
+        "assert not parallel._is_initialized\n"
+        "print('ok')\n"
+    )
+    res = _run_python(code)
+    assert res.returncode == 0 and "fork()" not in res.stderr, res.stderr[-3000:]
+    assert res.stdout.strip().endswith("ok")
+
+
+def test_num_threads_is_applied_at_reset_and_step_not_at_construction():
+    code = (
+        "import threading, numba, gymnasium as gym, gran_env\n"
+        "from numba.np.ufunc import parallel\n"
+        "env = gym.make('GranEnv/Excavate-v0', num_threads=1, scale=0.05)\n"
+        "assert not parallel._is_initialized, 'the constructor started the thread pool'\n"
+        "env.reset(seed=0)\n"
+        "assert numba.get_num_threads() == 1, numba.get_num_threads()\n"
+        "seen = []\n"
+        "def worker():\n"
+        "    env.step(env.action_space.sample())\n"
+        "    seen.append(numba.get_num_threads())\n"
+        "t = threading.Thread(target=worker); t.start(); t.join()\n"
+        "assert seen == [1], seen\n"
+        "print('ok')\n"
+    )
+    res = _run_python(code, NUMBA_NUM_THREADS="2")
+    assert res.returncode == 0, res.stderr[-3000:]
+    assert res.stdout.strip().endswith("ok")
 
 
 def test_sb3_subproc_vec_env_and_ppo_smoke():
