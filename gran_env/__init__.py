@@ -8,7 +8,7 @@ Importing the package registers ``GranEnv/Excavate-v0`` (idempotent)::
     env = gym.make("GranEnv/Excavate-v0")
 """
 
-from gymnasium.envs.registration import register, registry
+from gymnasium.envs.registration import WrapperSpec, register, registry
 
 __version__ = "0.1.0"
 
@@ -24,6 +24,10 @@ def _register_envs() -> None:
         entry_point="gran_env.excavation_env:ExcavationEnv",
         max_episode_steps=MAX_EPISODE_STEPS,
         kwargs={"episode_steps": MAX_EPISODE_STEPS},
+        # above the TimeLimit: the time-left observation counts down over the limit gym.make applies
+        additional_wrappers=(
+            WrapperSpec("FollowTimeLimit", "gran_env.excavation_env:FollowTimeLimit", kwargs={}),
+        ),
     )
 
 

@@ -93,7 +93,7 @@ class ExcavationEnv(gym.Env, EzPickle):
     | 7 | pitch rate | / max_pitch_rate |
     | 8 | load: mass in bucket / nominal load | clipped to [0, 1] |
     | 9 | dumped mass / target | clipped to [0, 1] |
-    | 10 | time left in the episode | 1 at reset, 0 at ``episode_steps`` |
+    | 10 | time left in the episode | 1 at reset, 0 at ``episode_steps`` (the ``TimeLimit``) |
 
     ## Rewards
     With T the target mass (``target_loads`` nominal bucket loads):
@@ -111,12 +111,16 @@ class ExcavationEnv(gym.Env, EzPickle):
     ### Termination
     The dumped mass reaches the target, or the simulation diverges (``info["diverged"]``).
     ### Truncation
-    By ``TimeLimit`` after ``max_episode_steps`` (300 at registration).
+    By ``TimeLimit`` after ``max_episode_steps`` (300 at registration). ``gym.make`` applies
+    :class:`FollowTimeLimit` above it, which sets ``episode_steps`` (where the time left reaches
+    0) to that limit; an env built directly counts down over its ``episode_steps`` argument.
 
     ## Arguments
     ``gymnasium.make("GranEnv/Excavate-v0", config={...}, preset="fast", render_mode=None)``;
     keyword arguments that are config fields are accepted as well. See
-    :class:`gran_env.config.ExcavationConfig` for every field.
+    :class:`gran_env.config.ExcavationConfig` for every field. ``episode_steps`` (direct
+    construction; ``gym.make`` sets it from ``max_episode_steps``) is the episode length that
+    the time-left observation counts down over.
 
     ## Version History
     - v0: first version.
@@ -331,6 +335,17 @@ class ExcavationEnv(gym.Env, EzPickle):
         self._diverged = bool(np.asarray(state["diverged"]))
         self._last_obs = None
 
+    def set_episode_steps(self, episode_steps: int) -> None:
+        """Count the time-left observation down over ``episode_steps`` steps from the next observation on.
+
+        Raises:
+            ValueError: ``episode_steps`` is not a positive int.
+        """
+        if isinstance(episode_steps, bool) or not isinstance(episode_steps, int) or episode_steps < 1:
+            raise ValueError(f"episode_steps must be a positive int, got {episode_steps!r}")
+        self.episode_steps = episode_steps
+        self._ezpickle_kwargs["episode_steps"] = episode_steps  # a pickled copy keeps it
+
     # ------------------------------------------------------------------ helpers
     def _apply_num_threads(self) -> None:
         """Set numba's thread count to ``config.num_threads`` (if nonzero) in the calling thread.
@@ -402,3 +417,27 @@ class ExcavationEnv(gym.Env, EzPickle):
         pygame.display.flip()
 
 
+class FollowTimeLimit(gym.Wrapper, gym.utils.RecordConstructorArgs):
+    """Make the time-left observation of :class:`ExcavationEnv` follow the ``TimeLimit`` below it.
+
+    ``GranEnv/Excavate-v0`` is registered with this wrapper as an additional wrapper, so
+    ``gym.make`` (and ``gym.make_vec``, stable-baselines3's ``make_vec_env``) puts it above the
+    ``TimeLimit`` it applies. At construction it reads that limit from ``env.spec.max_episode_steps``
+    (``gym.make``'s ``max_episode_steps`` argument, else the registered 300) and passes it to
+    :meth:`ExcavationEnv.set_episode_steps`; without a time limit (``max_episode_steps=-1``) the
+    env keeps its ``episode_steps``. A ``TimeLimit`` wrapped around the result later is not seen.
+    Everything else passes through unchanged.
+
+    Raises:
+        ValueError: the unwrapped env is not an :class:`ExcavationEnv`.
+    """
+
+    def __init__(self, env: gym.Env) -> None:
+        gym.utils.RecordConstructorArgs.__init__(self)
+        gym.Wrapper.__init__(self, env)
+        base = env.unwrapped
+        if not isinstance(base, ExcavationEnv):
+            raise ValueError(f"FollowTimeLimit wraps an ExcavationEnv, got {type(base).__name__}")
+        limit = env.spec.max_episode_steps if env.spec is not None else None
+        if limit is not None:
+            base.set_episode_steps(limit)

@@ -13,6 +13,7 @@ from gymnasium.utils.env_checker import check_env as gym_check_env
 
 import gran_env  # noqa: F401
 from gran_env.config import ExcavationConfig
+from gran_env.excavation_env import ExcavationEnv
 
 VARIANTS = [
     {},
@@ -308,3 +309,47 @@ def test_adaptive_env_keeps_its_contracts_and_merges(make_env):
     for _ in range(25):
         env.step(np.zeros(3, dtype=np.float32))
     assert env.unwrapped.sim.lr.n < 0.6 * n0
+
+
+def _time_left_trace(env, steps):
+    """Time-left entries from reset on, and the truncation flags of the steps."""
+    obs, _ = env.reset(seed=0)
+    left, truncs = [float(obs["bucket"][10])], []
+    for _ in range(steps):
+        obs, _, term, trunc, _ = env.step(np.zeros(env.action_space.shape, dtype=np.float32))
+        assert not term
+        left.append(float(obs["bucket"][10]))
+        truncs.append(trunc)
+    return left, truncs
+
+
+def test_time_left_counts_down_to_the_time_limit_of_gym_make():
+    env = gym.make("GranEnv/Excavate-v0", max_episode_steps=5, scale=0.05)
+    # the limit survives re-making from the spec and pickling
+    for e in (env, gym.make(env.spec), pickle.loads(pickle.dumps(env))):
+        left, truncs = _time_left_trace(e, 5)
+        assert left == pytest.approx([1.0, 0.8, 0.6, 0.4, 0.2, 0.0], abs=1e-6)
+        assert truncs == [False] * 4 + [True]
+        assert e.unwrapped.episode_steps == 5
+        e.close()
+    env.close()
+    vec = gym.make_vec("GranEnv/Excavate-v0", num_envs=1, vectorization_mode="sync", max_episode_steps=4, scale=0.05)
+    assert vec.envs[0].unwrapped.episode_steps == 4
+    vec.close()
+    env = gym.make("GranEnv/Excavate-v0", scale=0.05)  # the registered limit
+    left, _ = _time_left_trace(env, 1)
+    assert left[1] == pytest.approx(1.0 - 1 / gran_env.MAX_EPISODE_STEPS)
+    env.close()
+
+
+def test_time_left_of_a_directly_built_env_follows_episode_steps():
+    env = ExcavationEnv(scale=0.05, episode_steps=4)
+    assert _time_left_trace(env, 4)[0] == pytest.approx([1.0, 0.75, 0.5, 0.25, 0.0], abs=1e-6)
+    with pytest.raises(ValueError, match="episode_steps"):
+        env.set_episode_steps(0)
+    env = gym.make("GranEnv/Excavate-v0", max_episode_steps=-1, scale=0.05, episode_steps=8)  # no TimeLimit
+    assert env.unwrapped.episode_steps == 8
+    from gran_env.excavation_env import FollowTimeLimit
+
+    with pytest.raises(ValueError, match="ExcavationEnv"):
+        FollowTimeLimit(gym.make("CartPole-v1"))
