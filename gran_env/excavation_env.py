@@ -21,6 +21,11 @@ from gran_env.tasks import DumpTask, Task
 #: Length of the bucket observation vector.
 BUCKET_OBS = 11
 
+#: The config fields that shape the simulator (its site, particle and grain counts, time
+#: stepping): :meth:`ExcavationEnv.get_state` records them and :meth:`ExcavationEnv.set_state`
+#: accepts only a state whose values equal the env's own.
+STATE_CONFIG_FIELDS = ("scale", "hr_per_lr", "adaptive", "frame_dt", "substeps")
+
 
 class Timings(Mapping):
     """Wall-clock phase timings of the last frame [ms] (``lr_update``, ``hr_update``, ...).
@@ -274,10 +279,15 @@ class ExcavationEnv(gym.Env, EzPickle):
 
     # ------------------------------------------------------------------ state
     def get_state(self) -> dict[str, np.ndarray]:
-        """The full episode state as plain numpy arrays (no pickle): simulator, counters, generator."""
+        """The full episode state as plain numpy arrays (no pickle): simulator, counters, generator.
+
+        ``state["config"]`` records the :data:`STATE_CONFIG_FIELDS` of this env's config as
+        ``"name=value"`` strings.
+        """
         if self.sim is None:
             raise RuntimeError("call reset() before get_state()")
         state = {f"sim_{k}": np.asarray(v) for k, v in self.sim.snapshot().items()}
+        state["config"] = np.array(self._state_config())
         p = self.sim.params
         state["soil"] = np.array([p.friction_static, p.density])
         state["steps"] = np.array(self._steps, dtype=np.int64)
@@ -288,12 +298,22 @@ class ExcavationEnv(gym.Env, EzPickle):
         return state
 
     def set_state(self, state: dict[str, np.ndarray]) -> None:
-        """Restore :meth:`get_state` output; a corrupt or mismatched state raises ``ValueError``."""
+        """Restore :meth:`get_state` output.
+
+        The state must come from an env whose :data:`STATE_CONFIG_FIELDS` equal this env's (the
+        other fields, such as reward weights or the observation format, may differ). Nothing
+        changes unless the state is restored.
+
+        Raises:
+            ValueError: the state is corrupt, or comes from another configuration (the message
+                names the differing fields and both values).
+        """
         if not isinstance(state, dict):
             raise ValueError("set_state() expects the dict returned by get_state()")
-        for key in ("soil", "steps", "diverged", "np_random"):
+        for key in ("config", "soil", "steps", "diverged", "np_random"):
             if key not in state:
                 raise ValueError(f"set_state(): missing {key!r}")
+        self._check_state_config(state["config"])
         soil = np.asarray(state["soil"], dtype=np.float64)
         if soil.shape != (2,) or not np.all(np.isfinite(soil)):
             raise ValueError("set_state(): 'soil' must be (friction, density)")
@@ -347,6 +367,22 @@ class ExcavationEnv(gym.Env, EzPickle):
         self._ezpickle_kwargs["episode_steps"] = episode_steps  # a pickled copy keeps it
 
     # ------------------------------------------------------------------ helpers
+    def _state_config(self) -> list[str]:
+        # each value in its field's type, so that scale=1 and scale=1.0 record alike
+        fields = {f.name: f for f in dataclasses.fields(self.config)}
+        return [f"{name}={type(fields[name].default)(getattr(self.config, name))!r}" for name in STATE_CONFIG_FIELDS]
+
+    def _check_state_config(self, recorded) -> None:
+        words = np.asarray(recorded)
+        if words.ndim != 1 or words.dtype.kind != "U" or not all("=" in w for w in words.tolist()):
+            raise ValueError("set_state(): 'config' must be the 'name=value' strings of get_state()")
+        theirs = dict(w.split("=", 1) for w in words.tolist())
+        ours = dict(w.split("=", 1) for w in self._state_config())
+        diff = [f"{k}={theirs.get(k, '<missing>')} in the state, {v} in this env"
+                for k, v in ours.items() if theirs.get(k) != v]  # fmt: skip
+        if diff:
+            raise ValueError(f"set_state(): the state comes from another configuration: {'; '.join(diff)}")
+
     def _apply_num_threads(self) -> None:
         """Set numba's thread count to ``config.num_threads`` (if nonzero) in the calling thread.
 

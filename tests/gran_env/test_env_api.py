@@ -353,3 +353,30 @@ def test_time_left_of_a_directly_built_env_follows_episode_steps():
 
     with pytest.raises(ValueError, match="ExcavationEnv"):
         FollowTimeLimit(gym.make("CartPole-v1"))
+
+
+def test_state_of_another_configuration_raises_and_env_survives(make_env):
+    env = make_env(scale=0.05, hr_per_lr=4)
+    env.reset(seed=0)
+    own = env.unwrapped.get_state()
+    for other, field in (({"hr_per_lr": 8}, "hr_per_lr"), ({"scale": 0.06, "hr_per_lr": 4}, "scale"),
+                         ({"hr_per_lr": 4, "substeps": 4}, "substeps")):  # fmt: skip
+        donor = make_env(**{"scale": 0.05, **other})
+        donor.reset(seed=1)
+        with pytest.raises(ValueError, match=rf"another configuration: {field}=\S+ in the state, \S+ in this env"):
+            env.unwrapped.set_state(donor.unwrapped.get_state())
+    for bad in ({k: v for k, v in own.items() if k != "config"}, {**own, "config": np.zeros(3)}):
+        with pytest.raises(ValueError, match="config"):
+            env.unwrapped.set_state(bad)
+    # the env is untouched and still restores its own states; other fields may differ
+    assert env.unwrapped.sim.hr.n == 4 * env.unwrapped.sim.lr.n
+    env.step(env.action_space.sample())
+    env.unwrapped.set_state(own)
+    env.step(env.action_space.sample())
+    reweighted = make_env(scale=0.05, hr_per_lr=4, dump_weight=1.0, heightmap_size=40)
+    reweighted.reset(seed=2)
+    reweighted.unwrapped.set_state(own)
+    reweighted.step(reweighted.action_space.sample())
+    # a value recorded in its field's type: scale=1 and scale=1.0 are the same configuration
+    assert ExcavationEnv(scale=1)._state_config() == ExcavationEnv(scale=1.0)._state_config()
+
