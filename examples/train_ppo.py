@@ -19,6 +19,15 @@ import pathlib
 import numpy as np
 
 
+def env_kwargs(args: argparse.Namespace) -> dict:
+    """The env keyword arguments of a run, the same for its training, periodic and final evaluation envs.
+
+    The training and periodic-evaluation workers add ``num_threads=1`` (a runtime setting, not part
+    of the task); the final evaluation runs in the main process with its thread count.
+    """
+    return {} if args.progress_weight is None else {"progress_weight": args.progress_weight}
+
+
 def evaluate(policy_fn, episodes: int, seed0: int = 1000, env_kwargs: dict | None = None) -> dict:
     """Mean dumped and spilled mass, success rate, return and length of ``policy_fn(obs, env) -> action``.
 
@@ -84,11 +93,13 @@ def learning_curve(monitor_dir: pathlib.Path, png: pathlib.Path) -> None:
     plt.close(fig)
 
 
-def evaluate_against_baselines(model, episodes: int, out: pathlib.Path, extra: dict | None = None) -> dict:
+def evaluate_against_baselines(model, episodes: int, out: pathlib.Path, extra: dict | None = None,
+                               env_kwargs: dict | None = None) -> dict:  # fmt: skip
     """Evaluate a PPO model (or a saved one's path), the random policy and the scripted excavator.
 
-    All run on the same seeded episodes; the PPO policy both deterministic and sampled. The result
-    is printed and written to ``out/evaluation.json``.
+    All run on the same seeded episodes of envs made with ``env_kwargs``; the PPO policy both
+    deterministic and sampled. The result (with ``env_kwargs``) is printed and written to
+    ``out/evaluation.json``.
     """
     from stable_baselines3 import PPO
 
@@ -106,12 +117,15 @@ def evaluate_against_baselines(model, episodes: int, out: pathlib.Path, extra: d
             ctrl.reset()
         return ctrl.act()
 
-    result = dict(extra or {})
+    kw = dict(env_kwargs or {})
+    result = {**(extra or {}), "env_kwargs": kw}
     result.update({
-        "ppo_deterministic": evaluate(lambda obs, env: model.predict(obs, deterministic=True)[0], episodes),
-        "ppo_stochastic": evaluate(lambda obs, env: model.predict(obs, deterministic=False)[0], episodes),
-        "random": evaluate(lambda obs, env: env.action_space.sample(), episodes),
-        "scripted": evaluate(scripted_policy, episodes),
+        "ppo_deterministic": evaluate(lambda obs, env: model.predict(obs, deterministic=True)[0], episodes,
+                                      env_kwargs=kw),
+        "ppo_stochastic": evaluate(lambda obs, env: model.predict(obs, deterministic=False)[0], episodes,
+                                   env_kwargs=kw),
+        "random": evaluate(lambda obs, env: env.action_space.sample(), episodes, env_kwargs=kw),
+        "scripted": evaluate(scripted_policy, episodes, env_kwargs=kw),
     })  # fmt: skip
     print(json.dumps(result, indent=2))
     out.mkdir(parents=True, exist_ok=True)
@@ -132,12 +146,14 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--no-progress", action="store_true")
     ap.add_argument("--progress-weight", type=float, default=None,
                     help="env option progress_weight: potential-based shaping toward the dump zone "
-                    "(0 = off; default: the env's default)")
+                    "(0 = off; default: the env's default); used by the training and every evaluation, "
+                    "--evaluate too")
     ap.add_argument("--evaluate", metavar="MODEL", help="skip training: evaluate this saved model against the "
                     "random and scripted baselines on --eval-episodes seeded episodes")  # fmt: skip
     args = ap.parse_args(argv)
     if args.evaluate:
-        evaluate_against_baselines(args.evaluate, args.eval_episodes, pathlib.Path(args.out), {"model": args.evaluate})
+        evaluate_against_baselines(args.evaluate, args.eval_episodes, pathlib.Path(args.out), {"model": args.evaluate},
+                                   env_kwargs=env_kwargs(args))  # fmt: skip
         return 0
 
     from stable_baselines3 import PPO
@@ -150,12 +166,12 @@ def main(argv: list[str] | None = None) -> int:
     env_id = "gran_env:GranEnv/Excavate-v0"  # imports gran_env in every worker process
     vec_cls = SubprocVecEnv if args.n_envs > 1 else DummyVecEnv
     vec_kwargs = {"start_method": "spawn"} if args.n_envs > 1 else None
-    options = {} if args.progress_weight is None else {"progress_weight": args.progress_weight}
+    worker_kwargs = {"num_threads": 1, **env_kwargs(args)}
     env = make_vec_env(env_id, n_envs=args.n_envs, seed=args.seed, vec_env_cls=vec_cls, vec_env_kwargs=vec_kwargs,
-                       monitor_dir=str(out / "monitor"), env_kwargs={"num_threads": 1, **options})  # fmt: skip
+                       monitor_dir=str(out / "monitor"), env_kwargs=worker_kwargs)  # fmt: skip
     # the same vector-env type as training (stable-baselines3 warns otherwise)
     eval_env = make_vec_env(env_id, n_envs=1, seed=args.seed + 10_000, vec_env_cls=vec_cls, vec_env_kwargs=vec_kwargs,
-                            env_kwargs={"num_threads": 1, **options})  # fmt: skip
+                            env_kwargs=worker_kwargs)  # fmt: skip
     tensorboard = str(out / "tb") if importlib.util.find_spec("tensorboard") else None
     model = PPO("MultiInputPolicy", env, n_steps=args.n_steps, batch_size=128, n_epochs=5, learning_rate=3e-4,
                 gamma=0.99, gae_lambda=0.95, ent_coef=0.005, clip_range=0.2, seed=args.seed, verbose=0,
@@ -172,7 +188,8 @@ def main(argv: list[str] | None = None) -> int:
     eval_env.close()
     learning_curve(out / "monitor", out / "learning_curve.png")
 
-    evaluate_against_baselines(model, args.eval_episodes, out, {"timesteps": args.timesteps})
+    evaluate_against_baselines(model, args.eval_episodes, out, {"timesteps": args.timesteps},
+                               env_kwargs=env_kwargs(args))  # fmt: skip
     return 0
 
 

@@ -1,5 +1,7 @@
 """Every example and the main job run end to end with tiny step counts; the README quick start runs."""
 
+import importlib.util
+import json
 import pathlib
 import re
 import runpy
@@ -66,3 +68,59 @@ def test_readme_quick_start_runs():
     assert blocks, "the README has Python examples"
     for code in blocks:
         exec(compile(code, "README.md", "exec"), {})
+
+
+def _load_example(name):
+    spec = importlib.util.spec_from_file_location(f"example_{name[:-3]}", ROOT / "examples" / name)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_train_ppo_builds_training_and_evaluation_envs_with_the_same_env_kwargs(tmp_path, monkeypatch):
+    """The training, periodic-evaluation and final-evaluation envs all get ``--progress-weight``
+    (PPO replaced by a stand-in that does not train)."""
+    import stable_baselines3
+    from stable_baselines3.common import env_util
+
+    train_ppo = _load_example("train_ppo.py")
+    made, evaluated = [], []
+    real_make_vec_env = env_util.make_vec_env
+
+    def recording_make_vec_env(*args, **kwargs):
+        made.append(kwargs.get("env_kwargs"))
+        return real_make_vec_env(*args, **kwargs)
+
+    def recording_evaluate(policy_fn, episodes, seed0=1000, env_kwargs=None):
+        evaluated.append(env_kwargs)
+        return {}
+
+    class StandInPPO:
+        def __init__(self, *args, **kwargs):
+            pass
+
+        def learn(self, *args, **kwargs):
+            return self
+
+        def save(self, path):
+            pathlib.Path(f"{path}.zip").write_bytes(b"")
+
+        @classmethod
+        def load(cls, path, device=None):
+            return cls()
+
+    monkeypatch.setattr(env_util, "make_vec_env", recording_make_vec_env)
+    monkeypatch.setattr(stable_baselines3, "PPO", StandInPPO)
+    monkeypatch.setattr(train_ppo, "evaluate", recording_evaluate)
+    out = tmp_path / "run"
+    args = ["--timesteps", "64", "--n-envs", "1", "--eval-episodes", "1", "--no-progress", "--out", str(out)]
+    assert train_ppo.main([*args, "--progress-weight", "0.5"]) == 0
+    assert made == [{"num_threads": 1, "progress_weight": 0.5}] * 2
+    assert evaluated == [{"progress_weight": 0.5}] * 4
+    assert json.loads((out / "evaluation.json").read_text())["env_kwargs"] == {"progress_weight": 0.5}
+    evaluated.clear()
+    assert train_ppo.main([*args, "--evaluate", str(out / "final.zip"), "--progress-weight", "0"]) == 0
+    assert evaluated == [{"progress_weight": 0.0}] * 4
+    evaluated.clear()
+    assert train_ppo.main([*args, "--evaluate", str(out / "final.zip")]) == 0
+    assert evaluated == [{}] * 4
