@@ -6,6 +6,8 @@ import dataclasses
 from dataclasses import dataclass, field
 from typing import Literal
 
+import numpy as np
+
 from sim.params import _f, _i, validate_fields
 
 PRESETS: dict[str, dict] = {
@@ -21,7 +23,9 @@ class ExcavationConfig:
     """Configuration of :class:`gran_env.excavation_env.ExcavationEnv`.
 
     Lengths in metres, times in seconds, masses in kilograms. Every value is validated at
-    construction; a bad value raises ``ValueError`` naming the field, the value and the range.
+    construction; a bad value raises ``ValueError`` naming the field, the value and the range
+    or the expected type. Numbers may be numpy scalars (``np.int64(64)``); they are stored as
+    python ``int`` / ``float`` (see :func:`sim.params.validate_fields`).
     Unknown keys given to :meth:`from_dict` raise ``ValueError`` listing the valid ones.
     """
 
@@ -85,8 +89,12 @@ class ExcavationConfig:
 
     def __post_init__(self) -> None:
         validate_fields(self)
+        if isinstance(self.adaptive, np.bool_):
+            object.__setattr__(self, "adaptive", bool(self.adaptive))
         if not isinstance(self.adaptive, bool):
-            raise ValueError(f"ExcavationConfig.adaptive must be a bool, got {self.adaptive!r}")
+            raise ValueError(
+                f"ExcavationConfig.adaptive = {self.adaptive!r} ({type(self.adaptive).__name__}); expected a bool"
+            )
         if self.action_mode not in ("planar", "spatial"):
             raise ValueError(f"ExcavationConfig.action_mode = {self.action_mode!r}; allowed 'planar', 'spatial'")
         if self.heightmap_format not in ("uint8", "float32"):
@@ -98,7 +106,8 @@ class ExcavationConfig:
             if (
                 not isinstance(value, (tuple, list))
                 or len(value) != 2
-                or not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in value)
+                or not all(isinstance(v, (int, float, np.integer, np.floating)) and not isinstance(v, bool)
+                           for v in value)
                 or not lo <= value[0] <= value[1] <= hi
             ):
                 raise ValueError(

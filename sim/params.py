@@ -6,6 +6,8 @@ import dataclasses
 import math
 from dataclasses import dataclass, field
 
+import numpy as np
+
 
 def _range(lo: float, hi: float, *, lo_open: bool = False, integer: bool = False) -> dict:
     return {"lo": lo, "hi": hi, "lo_open": lo_open, "integer": integer}
@@ -20,23 +22,34 @@ def _i(default: int, lo: int, hi: int):
 
 
 def validate_fields(obj) -> None:
-    """Check every dataclass field of ``obj`` against the range stored in its metadata.
+    """Check every dataclass field of ``obj`` against the type and range stored in its metadata.
+
+    An integer field takes an ``int`` or a numpy integer scalar; a number field takes an
+    ``int``, a ``float`` or a numpy integer or floating scalar (``bool`` is neither). A numpy
+    scalar is stored as the equal python ``int`` or ``float`` (``obj`` may be frozen).
 
     Raises:
-        TypeError: a field has the wrong type.
-        ValueError: a field is outside its allowed range, naming field, value and range.
+        ValueError: a field has the wrong type (naming field, value, its type and the expected
+            type) or is outside its allowed range (naming field, value and range).
     """
     for f in dataclasses.fields(obj):
         spec = f.metadata
         if "lo" not in spec:
             continue
         value = getattr(obj, f.name)
+        integral = isinstance(value, (int, np.integer)) and not isinstance(value, bool)
         if spec["integer"]:
-            if isinstance(value, bool) or not isinstance(value, int):
-                raise TypeError(f"{type(obj).__name__}.{f.name} must be an int, got {value!r}")
-        else:
-            if isinstance(value, bool) or not isinstance(value, (int, float)):
-                raise TypeError(f"{type(obj).__name__}.{f.name} must be a number, got {value!r}")
+            if not integral:
+                raise ValueError(
+                    f"{type(obj).__name__}.{f.name} = {value!r} ({type(value).__name__}); expected an int"
+                )
+        elif not (integral or isinstance(value, (float, np.floating))):
+            raise ValueError(
+                f"{type(obj).__name__}.{f.name} = {value!r} ({type(value).__name__}); expected a number (int or float)"
+            )
+        if isinstance(value, np.generic):
+            value = value.item()
+            object.__setattr__(obj, f.name, value)
         lo, hi = spec["lo"], spec["hi"]
         bracket = "(" if spec["lo_open"] else "["
         if not math.isfinite(value):
@@ -53,7 +66,9 @@ class SimParams:
     """Parameters of the low-resolution (LR) position-based granular solver.
 
     All quantities are SI. Create with keyword arguments; every value is validated at
-    construction and a bad one raises ``ValueError`` naming the field, the value and the range.
+    construction and a bad one raises ``ValueError`` naming the field, the value and the range
+    or the expected type. Numbers may be numpy scalars; they are stored as python ``int`` /
+    ``float`` (see :func:`validate_fields`).
     Use :func:`dataclasses.replace` to derive a modified copy.
     """
 
@@ -158,8 +173,12 @@ class SimParams:
 
     def __post_init__(self) -> None:
         validate_fields(self)
+        if isinstance(self.adaptive, np.bool_):
+            object.__setattr__(self, "adaptive", bool(self.adaptive))
         if not isinstance(self.adaptive, bool):
-            raise TypeError(f"SimParams.adaptive must be a bool, got {self.adaptive!r}")
+            raise ValueError(
+                f"SimParams.adaptive = {self.adaptive!r} ({type(self.adaptive).__name__}); expected a bool"
+            )
         if self.adaptive_merge_offset > self.adaptive_split_offset:
             raise ValueError(
                 f"SimParams.adaptive_merge_offset = {self.adaptive_merge_offset!r} is out of range; "

@@ -2,6 +2,7 @@
 
 import os
 import pickle
+import re
 import subprocess
 import sys
 import warnings
@@ -128,6 +129,21 @@ def test_config_validation_names_the_problem():
         ExcavationConfig(action_mode="flying")
     with pytest.raises(ValueError, match="preset"):
         gym.make("GranEnv/Excavate-v0", preset="huge")
+
+
+def test_config_accepts_numpy_scalars_and_names_wrong_types():
+    env = gym.make("GranEnv/Excavate-v0", heightmap_size=np.int64(40), scale=np.float32(0.05),
+                   friction_range=(np.float32(0.6), np.float64(0.8)), adaptive=np.bool_(False))  # fmt: skip
+    cfg = env.unwrapped.config
+    assert type(cfg.heightmap_size) is int and type(cfg.scale) is float and type(cfg.adaptive) is bool
+    assert env.observation_space["heightmap"].shape == (1, 40, 40)
+    env.close()
+    for key, value, expected in (("control_dt", "0.1", "a number"), ("heightmap_size", 64.0, "an int"),
+                                 ("hr_per_lr", True, "an int"), ("dump_weight", None, "a number")):  # fmt: skip
+        with pytest.raises(ValueError, match=rf"{key} = {re.escape(repr(value))} \(\w+\); expected {expected}"):
+            gym.make("GranEnv/Excavate-v0", **{key: value})
+    with pytest.raises(ValueError, match="adaptive"):
+        ExcavationConfig(adaptive="yes")
 
 
 def test_mass_bookkeeping_over_random_steps(make_env):

@@ -247,7 +247,7 @@ def test_adaptive_mode_is_deterministic_across_threads(threads):
 def test_adaptive_params_are_validated():
     with pytest.raises(ValueError, match="adaptive_merge_offset"):
         sim.SimParams(adaptive_merge_offset=0.3, adaptive_split_offset=0.2)
-    with pytest.raises(TypeError, match="adaptive"):
+    with pytest.raises(ValueError, match="adaptive"):
         sim.SimParams(adaptive=1)
 
 
