@@ -1,7 +1,10 @@
 """The main job: ``python -m gran_env`` runs the scripted excavator for one episode.
 
 It shows a progress bar, prints what was dug and dumped and the env steps per second, and
-writes an animation of the episode (GIF, or MP4 when the name ends in .mp4).
+writes an animation of the episode (GIF, or MP4 when the name ends in .mp4). Before the
+episode it checks the output: an MP4 needs the video extra (``pip install "gran-env[video]"``,
+for imageio-ffmpeg), else ``gymnasium.error.DependencyNotInstalled`` is raised at once; another
+extension or a missing folder is a usage error.
 
 Usage::
 
@@ -11,12 +14,30 @@ Usage::
 from __future__ import annotations
 
 import argparse
+import importlib
+import pathlib
 import time
 
 import gymnasium as gym
 
 import gran_env  # noqa: F401
 from gran_env.scripted import ScriptedExcavator
+
+
+def check_video_writer() -> None:
+    """Raise ``DependencyNotInstalled`` naming the ``video`` extra unless imageio can write MP4.
+
+    imageio writes MP4 through imageio-ffmpeg (the ``video`` extra) or PyAV.
+    """
+    for module in ("imageio_ffmpeg", "av"):
+        try:
+            importlib.import_module(module)
+            return
+        except ImportError:
+            continue
+    raise gym.error.DependencyNotInstalled(
+        'writing an MP4 needs imageio-ffmpeg: pip install "gran-env[video]" (or write a .gif)'
+    )
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -28,6 +49,14 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--out", default="excavation.gif", help="animation path (.gif or .mp4); '' for none")
     ap.add_argument("--every", type=int, default=2, help="keep every k-th frame in the animation")
     args = ap.parse_args(argv)
+    if args.out:
+        out = pathlib.Path(args.out)
+        if out.suffix.lower() not in (".gif", ".mp4"):
+            ap.error(f"--out {args.out!r}: expected a .gif or .mp4 file name, or '' for none")
+        if not out.parent.is_dir():
+            ap.error(f"--out {args.out!r}: the folder {str(out.parent)!r} does not exist")
+        if out.suffix.lower() == ".mp4":
+            check_video_writer()
 
     import imageio.v2 as imageio
     from tqdm import tqdm
@@ -63,7 +92,7 @@ def main(argv: list[str] | None = None) -> int:
           f"({info['n_lr']} LR particles, {info['n_hr']} HR grains)")  # fmt: skip
     if args.out:
         fps = env.metadata["render_fps"] / args.every
-        if args.out.endswith(".mp4"):
+        if args.out.lower().endswith(".mp4"):
             imageio.mimsave(args.out, frames, fps=fps)
         else:
             imageio.mimsave(args.out, frames, duration=1000.0 / fps, loop=0)
