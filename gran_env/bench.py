@@ -5,7 +5,9 @@ Usage::
     python -m gran_env.bench --preset fast --steps 300
     python -m gran_env.bench --preset paper --steps 30
 
-Single process, random actions, after one warm-up episode start (numba cache load).
+Single process, random actions, after one warm-up episode start (numba cache load). The env
+runs with ``report_timings=True``; ``frame_phase_ms_median`` is the median over the timed steps of
+the simulator's phase times (``info["timings_ms"]``: the last frame of each step) [ms].
 """
 
 from __future__ import annotations
@@ -25,7 +27,7 @@ from sim.bench import emit_json
 
 def run(preset: str, steps: int, resets: int = 10, seed: int = 0) -> dict:
     """Time ``resets`` resets and ``steps`` random steps of ``GranEnv/Excavate-v0`` with ``preset``."""
-    env = gym.make("GranEnv/Excavate-v0", preset=preset, max_episode_steps=10**9)
+    env = gym.make("GranEnv/Excavate-v0", preset=preset, max_episode_steps=10**9, report_timings=True)
     env.reset(seed=seed)
     env.action_space.seed(seed)
     for _ in range(3):
@@ -36,10 +38,13 @@ def run(preset: str, steps: int, resets: int = 10, seed: int = 0) -> dict:
         obs, info = env.reset(seed=seed + 1 + k)
         reset_s.append(time.perf_counter() - t)
     step_s = []
+    phases: dict[str, list[float]] = {}
     for _ in range(steps):
         t = time.perf_counter()
         obs, r, term, trunc, info = env.step(env.action_space.sample())
         step_s.append(time.perf_counter() - t)
+        for name, ms in info["timings_ms"].items():
+            phases.setdefault(name, []).append(ms)
         if term or trunc:
             env.reset()
     cfg = env.unwrapped.config
@@ -54,6 +59,7 @@ def run(preset: str, steps: int, resets: int = 10, seed: int = 0) -> dict:
         "steps_per_second_mean": steps / sum(step_s),
         "reset_seconds_median": statistics.median(reset_s),
         "reset_seconds_max": max(reset_s),
+        "frame_phase_ms_median": {name: statistics.median(ms) for name, ms in phases.items()},
         "threads": numba.get_num_threads(),
     }
 

@@ -82,6 +82,9 @@ class ExcavationConfig:
     Without it PPO does not learn the dig-lift-carry-tip sequence in 100k steps (README, Training)."""
 
     # --- runtime ---------------------------------------------------------------------------------
+    report_timings: bool = False
+    """Put the wall time of the last frame per phase [ms] in ``info["timings_ms"]``. Off by default:
+    the times are measurements, so with it on ``info`` is no longer a function of seed and actions."""
     num_threads: int = _i(0, 0, 256)
     """Numba threads (0 keeps the current setting); one per worker in vector envs. Applied at every
     ``reset`` and ``step`` in the thread that calls them (numba's count is per thread), never at
@@ -100,6 +103,13 @@ class ExcavationConfig:
         if self.heightmap_format not in ("uint8", "float32"):
             raise ValueError(
                 f"ExcavationConfig.heightmap_format = {self.heightmap_format!r}; allowed 'uint8', 'float32'"
+            )
+        if isinstance(self.report_timings, np.bool_):
+            object.__setattr__(self, "report_timings", bool(self.report_timings))
+        if not isinstance(self.report_timings, bool):
+            raise ValueError(
+                f"ExcavationConfig.report_timings = {self.report_timings!r} ({type(self.report_timings).__name__}); "
+                "expected a bool"
             )
         for name, lo, hi in (("friction_range", 0.1, 2.0), ("density_range", 100.0, 1e4)):
             value = getattr(self, name)

@@ -21,40 +21,13 @@ from gran_env.tasks import DumpTask, Task
 #: Length of the bucket observation vector.
 BUCKET_OBS = 11
 
+#: The option keys :meth:`ExcavationEnv.reset` accepts (none: every reset draws a new site from the seed).
+RESET_OPTIONS: tuple[str, ...] = ()
+
 #: The config fields that shape the simulator (its site, particle and grain counts, time
 #: stepping): :meth:`ExcavationEnv.get_state` records them and :meth:`ExcavationEnv.set_state`
 #: accepts only a state whose values equal the env's own.
 STATE_CONFIG_FIELDS = ("scale", "hr_per_lr", "adaptive", "frame_dt", "substeps")
-
-
-class Timings(Mapping):
-    """Wall-clock phase timings of the last frame [ms] (``lr_update``, ``hr_update``, ...).
-
-    A read-only mapping. The times are measurements, not part of the environment's state, so
-    two ``Timings`` compare equal when they hold the same phases, whatever the times: a
-    determinism check of ``info`` (as in Gymnasium's env checker) then compares what is
-    deterministic.
-    """
-
-    def __init__(self, times: dict[str, float]) -> None:
-        self._times = dict(times)
-
-    def __getitem__(self, key: str) -> float:
-        return self._times[key]
-
-    def __iter__(self):
-        return iter(self._times)
-
-    def __len__(self) -> int:
-        return len(self._times)
-
-    def __repr__(self) -> str:
-        return f"Timings({self._times!r})"
-
-    def __eq__(self, other) -> bool:
-        return isinstance(other, Mapping) and set(self) == set(other)
-
-    __hash__ = None
 
 
 class ExcavationEnv(gym.Env, EzPickle):
@@ -179,7 +152,19 @@ class ExcavationEnv(gym.Env, EzPickle):
 
     # ------------------------------------------------------------------ gymnasium API
     def reset(self, *, seed: int | None = None, options: dict | None = None):
-        """Draw a new site from ``self.np_random`` and return ``(obs, info)``."""
+        """Draw a new site from ``self.np_random`` and return ``(obs, info)``.
+
+        Raises:
+            ValueError: ``options`` is not ``None`` or a dict, or has a key that is not one of
+                :data:`RESET_OPTIONS` (there are none; the message lists them).
+        """
+        if options is not None:
+            if not isinstance(options, Mapping):
+                raise ValueError(f"reset(): options must be a dict or None, got {type(options).__name__}")
+            unknown = sorted(set(options) - set(RESET_OPTIONS), key=repr)
+            if unknown:
+                accepted = ", ".join(RESET_OPTIONS) if RESET_OPTIONS else "none"
+                raise ValueError(f"reset(): unknown option key(s) {unknown}; accepted option keys: {accepted}")
         self._apply_num_threads()
         super().reset(seed=seed)
         cfg = self.config
@@ -430,10 +415,11 @@ class ExcavationEnv(gym.Env, EzPickle):
             success=self.task.success(self._measured),
             n_lr=st["n_lr"],
             n_hr=st["n_hr"],
-            timings_ms=Timings(st["timings_ms"]),
             reward_terms=dict(terms),
             diverged=self._diverged,
         )
+        if self.config.report_timings:
+            info["timings_ms"] = dict(st["timings_ms"])
         return info
 
     def _show(self, frame: np.ndarray) -> None:

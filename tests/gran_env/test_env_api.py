@@ -13,6 +13,7 @@ import pytest
 from gymnasium.utils.env_checker import check_env as gym_check_env
 
 import gran_env  # noqa: F401
+import sim
 from gran_env.config import ExcavationConfig
 from gran_env.excavation_env import ExcavationEnv
 
@@ -396,3 +397,41 @@ def test_state_of_another_configuration_raises_and_env_survives(make_env):
     # a value recorded in its field's type: scale=1 and scale=1.0 are the same configuration
     assert ExcavationEnv(scale=1)._state_config() == ExcavationEnv(scale=1.0)._state_config()
 
+
+def test_reset_rejects_unknown_options_and_lists_the_accepted_ones(make_env):
+    env = make_env(scale=0.05)
+    for bad in ({"unknown": 1}, {"seed": 3, "mound_height": 0.1}):
+        with pytest.raises(ValueError, match=r"unknown option key\(s\) .*accepted option keys: none"):
+            env.reset(seed=0, options=bad)
+    with pytest.raises(ValueError, match="options must be a dict"):
+        env.unwrapped.reset(seed=0, options=[("unknown", 1)])
+    obs, info = env.reset(seed=0, options={})
+    assert env.observation_space.contains(obs)
+    env.reset(seed=0, options=None)
+
+
+def test_info_is_deterministic_and_timings_are_opt_in(make_env):
+    from gymnasium.utils.env_checker import data_equivalence
+
+    from gran_env import excavation_env
+
+    assert not hasattr(excavation_env, "Timings")
+    infos = []
+    for _ in range(2):
+        env = make_env(scale=0.05)
+        _, info = env.reset(seed=5)
+        env.action_space.seed(5)
+        trace = [info]
+        for _ in range(3):
+            trace.append(env.step(env.action_space.sample())[4])
+        infos.append(trace)
+    assert all("timings_ms" not in info for info in infos[0])
+    assert data_equivalence(infos[0], infos[1], exact=True)
+    env = make_env(scale=0.05, report_timings=True)
+    _, info = env.reset(seed=5)
+    info = env.step(env.action_space.sample())[4]
+    timings = info["timings_ms"]
+    assert type(timings) is dict and set(timings) == set(sim.PHASES)
+    assert timings["total"] > 0 and all(v >= 0 for v in timings.values())
+    with pytest.raises(ValueError, match="report_timings"):
+        ExcavationConfig(report_timings=1)

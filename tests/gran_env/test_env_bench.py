@@ -14,3 +14,5 @@ def test_env_bench_prints_and_writes_steps_per_second(tmp_path, capsys):
     assert written["preset"] == "fast" and written["steps"] == 5
     assert written["steps_per_second_median"] > 0 and written["reset_seconds_median"] > 0
     assert written["n_hr"] == 8 * written["n_lr"]
+    phases = written["frame_phase_ms_median"]
+    assert {"lr_update", "hr_update", "neighbor_search", "total"} <= set(phases) and phases["total"] > 0
