@@ -6,6 +6,8 @@ import dataclasses
 from dataclasses import dataclass, field
 from typing import Literal
 
+import numpy as np
+
 from sim.params import SimParams, bounded_float, bounded_int, validate_fields
 
 #: The soil's kinetic friction coefficient as a fraction of its static one.
@@ -24,7 +26,9 @@ class ExcavationConfig:
     """Configuration of :class:`gran_env.excavation_env.ExcavationEnv`.
 
     Lengths in metres, times in seconds, masses in kilograms. Every value is validated at
-    construction; a bad value raises ``ValueError`` naming the field, the value and the range.
+    construction; a bad value raises ``ValueError`` naming the field, the value and the range
+    or the expected type. Numbers may be numpy scalars (``np.int64(64)``); they are stored as
+    python ``int`` / ``float`` (see :func:`sim.params.validate_fields`).
     Unknown keys given to :meth:`from_dict` raise ``ValueError`` listing the valid ones.
     """
 
@@ -81,25 +85,42 @@ class ExcavationConfig:
     It pays for carrying a load toward the zone, which the dump reward pays only once it is tipped."""
 
     # --- runtime ---------------------------------------------------------------------------------
+    report_timings: bool = False
+    """Put the wall time of the last frame per phase [ms] in ``info["timings_ms"]``. Off by default:
+    the times are measurements, so with it on ``info`` is no longer a function of seed and actions."""
     num_threads: int = bounded_int(0, 0, 256)
-    """Numba threads for this process (0 keeps the current setting); one per worker in vector envs."""
+    """Numba threads (0 keeps the current setting); one per worker in vector envs. Applied at every
+    ``reset`` and ``step`` in the thread that calls them (numba's count is per thread), never at
+    construction, so a forked vector-env worker starts its own thread pool."""
 
     def __post_init__(self) -> None:
         validate_fields(self)
+        if isinstance(self.adaptive, np.bool_):
+            object.__setattr__(self, "adaptive", bool(self.adaptive))
         if not isinstance(self.adaptive, bool):
-            raise ValueError(f"ExcavationConfig.adaptive must be a bool, got {self.adaptive!r}")
+            raise ValueError(
+                f"ExcavationConfig.adaptive = {self.adaptive!r} ({type(self.adaptive).__name__}); expected a bool"
+            )
         if self.action_mode not in ("planar", "spatial"):
             raise ValueError(f"ExcavationConfig.action_mode = {self.action_mode!r}; allowed 'planar', 'spatial'")
         if self.heightmap_format not in ("uint8", "float32"):
             raise ValueError(
                 f"ExcavationConfig.heightmap_format = {self.heightmap_format!r}; allowed 'uint8', 'float32'"
             )
+        if isinstance(self.report_timings, np.bool_):
+            object.__setattr__(self, "report_timings", bool(self.report_timings))
+        if not isinstance(self.report_timings, bool):
+            raise ValueError(
+                f"ExcavationConfig.report_timings = {self.report_timings!r} ({type(self.report_timings).__name__}); "
+                "expected a bool"
+            )
         for name, lo, hi in (("friction_range", 0.1, 2.0), ("density_range", 100.0, 1e4)):
             value = getattr(self, name)
             if (
                 not isinstance(value, (tuple, list))
                 or len(value) != 2
-                or not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in value)
+                or not all(isinstance(v, (int, float, np.integer, np.floating)) and not isinstance(v, bool)
+                           for v in value)
                 or not lo <= value[0] <= value[1] <= hi
             ):
                 raise ValueError(

@@ -23,35 +23,13 @@ from sim import rng_state
 #: Length of the bucket observation vector.
 BUCKET_OBS = 11
 
+#: The option keys :meth:`ExcavationEnv.reset` accepts (none: every reset draws a new site from the seed).
+RESET_OPTIONS: tuple[str, ...] = ()
 
-class Timings(Mapping):
-    """Wall-clock phase timings of the last frame [ms] (``lr_update``, ``hr_update``, ...).
-
-    A read-only mapping. The times are measurements, not part of the environment's state, so
-    two ``Timings`` compare equal when they hold the same phases, whatever the times: a
-    determinism check of ``info`` (as in Gymnasium's env checker) then compares what is
-    deterministic.
-    """
-
-    def __init__(self, times: dict[str, float]) -> None:
-        self._times = dict(times)
-
-    def __getitem__(self, key: str) -> float:
-        return self._times[key]
-
-    def __iter__(self):
-        return iter(self._times)
-
-    def __len__(self) -> int:
-        return len(self._times)
-
-    def __repr__(self) -> str:
-        return f"Timings({self._times!r})"
-
-    def __eq__(self, other) -> bool:
-        return isinstance(other, Mapping) and set(self) == set(other)
-
-    __hash__ = None
+#: The config fields that shape the simulator (its site, particle and grain counts, time
+#: stepping): :meth:`ExcavationEnv.get_state` records them and :meth:`ExcavationEnv.set_state`
+#: accepts only a state whose values equal the env's own.
+STATE_CONFIG_FIELDS = ("scale", "hr_per_lr", "adaptive", "frame_dt", "substeps")
 
 
 class ExcavationEnv(gym.Env, EzPickle):
@@ -95,7 +73,7 @@ class ExcavationEnv(gym.Env, EzPickle):
     | 7 | pitch rate | / max_pitch_rate |
     | 8 | load: mass in bucket / nominal load | clipped to [0, 1] |
     | 9 | dumped mass / target | clipped to [0, 1] |
-    | 10 | time left in the episode | 1 at reset, 0 at ``episode_steps`` |
+    | 10 | time left in the episode | 1 at reset, 0 at ``episode_steps`` (the ``TimeLimit``) |
 
     ## Rewards
     With T the target mass (``target_loads`` nominal bucket loads):
@@ -113,12 +91,16 @@ class ExcavationEnv(gym.Env, EzPickle):
     ### Termination
     The dumped mass reaches the target, or the simulation diverges (``info["diverged"]``).
     ### Truncation
-    By ``TimeLimit`` after ``max_episode_steps`` (300 at registration).
+    By ``TimeLimit`` after ``max_episode_steps`` (300 at registration). ``gym.make`` applies
+    :class:`FollowTimeLimit` above it, which sets ``episode_steps`` (where the time left reaches
+    0) to that limit; an env built directly counts down over its ``episode_steps`` argument.
 
     ## Arguments
     ``gymnasium.make("GranEnv/Excavate-v0", config={...}, preset="fast", render_mode=None)``;
     keyword arguments that are config fields are accepted as well. See
-    :class:`gran_env.config.ExcavationConfig` for every field.
+    :class:`gran_env.config.ExcavationConfig` for every field. ``episode_steps`` (direct
+    construction; ``gym.make`` sets it from ``max_episode_steps``) is the episode length that
+    the time-left observation counts down over.
 
     ## Version History
     - v0: first version.
@@ -146,8 +128,6 @@ class ExcavationEnv(gym.Env, EzPickle):
         self.metadata = {**self.metadata, "render_fps": round(1.0 / (cfg.frames_per_step * cfg.frame_dt))}
         self.task = task if task is not None else DumpTask()
         self.episode_steps = episode_steps
-        if cfg.num_threads:
-            numba.set_num_threads(min(cfg.num_threads, numba.config.NUMBA_NUM_THREADS))
         self.layout = Layout.for_scale(cfg.scale)
         # plates keep one largest-particle diameter (plus 5 mm) from the floor, walls and divider,
         # so no particle can be squeezed between the bucket and a fixed collider (episodes keep the
@@ -175,7 +155,20 @@ class ExcavationEnv(gym.Env, EzPickle):
 
     # ------------------------------------------------------------------ gymnasium API
     def reset(self, *, seed: int | None = None, options: dict | None = None):
-        """Draw a new site from ``self.np_random`` and return ``(obs, info)``."""
+        """Draw a new site from ``self.np_random`` and return ``(obs, info)``.
+
+        Raises:
+            ValueError: ``options`` is not ``None`` or a dict, or has a key that is not one of
+                :data:`RESET_OPTIONS` (there are none; the message lists them).
+        """
+        if options is not None:
+            if not isinstance(options, Mapping):
+                raise ValueError(f"reset(): options must be a dict or None, got {type(options).__name__}")
+            unknown = sorted(set(options) - set(RESET_OPTIONS), key=repr)
+            if unknown:
+                accepted = ", ".join(RESET_OPTIONS) if RESET_OPTIONS else "none"
+                raise ValueError(f"reset(): unknown option key(s) {unknown}; accepted option keys: {accepted}")
+        self._apply_num_threads()
         super().reset(seed=seed)
         cfg = self.config
         rng = self.np_random
@@ -200,6 +193,7 @@ class ExcavationEnv(gym.Env, EzPickle):
         """Advance ``control_dt`` with the bucket moving as ``action`` says."""
         if self.sim is None:
             raise RuntimeError("call reset() before step()")
+        self._apply_num_threads()
         a = np.asarray(action, dtype=np.float64)
         if a.shape != self.action_space.shape:
             raise ValueError(f"action must have shape {self.action_space.shape}, got {a.shape}")
@@ -281,10 +275,15 @@ class ExcavationEnv(gym.Env, EzPickle):
         return self._steps
 
     def get_state(self) -> dict[str, np.ndarray]:
-        """The full episode state as plain numpy arrays (no pickle): simulator, counters, generator."""
+        """The full episode state as plain numpy arrays (no pickle): simulator, counters, generator.
+
+        ``state["config"]`` records the :data:`STATE_CONFIG_FIELDS` of this env's config as
+        ``"name=value"`` strings.
+        """
         if self.sim is None:
             raise RuntimeError("call reset() before get_state()")
         state = {f"sim_{k}": np.asarray(v) for k, v in self.sim.snapshot().items()}
+        state["config"] = np.array(self._state_config())
         p = self.sim.params
         state["soil"] = np.array([p.friction_static, p.density])
         state["steps"] = np.array(self._steps, dtype=np.int64)
@@ -293,12 +292,22 @@ class ExcavationEnv(gym.Env, EzPickle):
         return state
 
     def set_state(self, state: dict[str, np.ndarray]) -> None:
-        """Restore :meth:`get_state` output; a corrupt or mismatched state raises ``ValueError``."""
+        """Restore :meth:`get_state` output.
+
+        The state must come from an env whose :data:`STATE_CONFIG_FIELDS` equal this env's (the
+        other fields, such as reward weights or the observation format, may differ). Nothing
+        changes unless the state is restored.
+
+        Raises:
+            ValueError: the state is corrupt, or comes from another configuration (the message
+                names the differing fields and both values).
+        """
         if not isinstance(state, dict):
             raise ValueError("set_state() expects the dict returned by get_state()")
-        for key in ("soil", "steps", "diverged", "np_random"):
+        for key in ("config", "soil", "steps", "diverged", "np_random"):
             if key not in state:
                 raise ValueError(f"set_state(): missing {key!r}")
+        self._check_state_config(state["config"])
         soil = np.asarray(state["soil"], dtype=np.float64)
         if soil.shape != (2,) or not np.all(np.isfinite(soil)):
             raise ValueError("set_state(): 'soil' must be (friction, density)")
@@ -334,7 +343,47 @@ class ExcavationEnv(gym.Env, EzPickle):
         self._diverged = bool(np.asarray(state["diverged"]))
         self._last_obs = None
 
+    def set_episode_steps(self, episode_steps: int) -> None:
+        """Count the time-left observation down over ``episode_steps`` steps from the next observation on.
+
+        Raises:
+            ValueError: ``episode_steps`` is not a positive int.
+        """
+        if isinstance(episode_steps, bool) or not isinstance(episode_steps, int) or episode_steps < 1:
+            raise ValueError(f"episode_steps must be a positive int, got {episode_steps!r}")
+        self.episode_steps = episode_steps
+        self._ezpickle_kwargs["episode_steps"] = episode_steps  # a pickled copy keeps it
+
     # ------------------------------------------------------------------ helpers
+    def _state_config(self) -> list[str]:
+        # each value in its field's type, so that scale=1 and scale=1.0 record alike
+        fields = {f.name: f for f in dataclasses.fields(self.config)}
+        return [f"{name}={type(fields[name].default)(getattr(self.config, name))!r}" for name in STATE_CONFIG_FIELDS]
+
+    def _check_state_config(self, recorded) -> None:
+        words = np.asarray(recorded)
+        if words.ndim != 1 or words.dtype.kind != "U" or not all("=" in w for w in words.tolist()):
+            raise ValueError("set_state(): 'config' must be the 'name=value' strings of get_state()")
+        theirs = dict(w.split("=", 1) for w in words.tolist())
+        ours = dict(w.split("=", 1) for w in self._state_config())
+        diff = [f"{k}={theirs.get(k, '<missing>')} in the state, {v} in this env"
+                for k, v in ours.items() if theirs.get(k) != v]  # fmt: skip
+        if diff:
+            raise ValueError(f"set_state(): the state comes from another configuration: {'; '.join(diff)}")
+
+    def _apply_num_threads(self) -> None:
+        """Set numba's thread count to ``config.num_threads`` (if nonzero) in the calling thread.
+
+        Called by :meth:`reset` and :meth:`step`, never by the constructor: setting the count
+        starts numba's thread pool, and a GNU OpenMP pool started in a parent process makes
+        every forked child that runs a parallel kernel abort. A vector env builds one env in the
+        parent only to read its spaces, so the pool starts in the worker that steps the env.
+        The count is per thread in numba, so it is applied in whichever thread steps.
+        """
+        n = self.config.num_threads
+        if n:
+            numba.set_num_threads(min(n, numba.config.NUMBA_NUM_THREADS))
+
     def _get_obs(self) -> dict[str, np.ndarray]:
         cfg, lay, s = self.config, self.layout, self.sim
         h = s.heightmap((0.0, 0.0, lay.domain_hi[0], lay.width), self._map_shape)
@@ -369,10 +418,11 @@ class ExcavationEnv(gym.Env, EzPickle):
             success=self.task.success(self._measured),
             n_lr=st["n_lr"],
             n_hr=st["n_hr"],
-            timings_ms=Timings(st["timings_ms"]),
             reward_terms=dict(terms),
             diverged=self._diverged,
         )
+        if self.config.report_timings:
+            info["timings_ms"] = dict(st["timings_ms"])
         return info
 
     def _show(self, frame: np.ndarray) -> None:
@@ -392,3 +442,27 @@ class ExcavationEnv(gym.Env, EzPickle):
         pygame.display.flip()
 
 
+class FollowTimeLimit(gym.Wrapper, gym.utils.RecordConstructorArgs):
+    """Make the time-left observation of :class:`ExcavationEnv` follow the ``TimeLimit`` below it.
+
+    ``GranEnv/Excavate-v0`` is registered with this wrapper as an additional wrapper, so
+    ``gym.make`` (and ``gym.make_vec``, stable-baselines3's ``make_vec_env``) puts it above the
+    ``TimeLimit`` it applies. At construction it reads that limit from ``env.spec.max_episode_steps``
+    (``gym.make``'s ``max_episode_steps`` argument, else the registered 300) and passes it to
+    :meth:`ExcavationEnv.set_episode_steps`; without a time limit (``max_episode_steps=-1``) the
+    env keeps its ``episode_steps``. A ``TimeLimit`` wrapped around the result later is not seen.
+    Everything else passes through unchanged.
+
+    Raises:
+        ValueError: the unwrapped env is not an :class:`ExcavationEnv`.
+    """
+
+    def __init__(self, env: gym.Env) -> None:
+        gym.utils.RecordConstructorArgs.__init__(self)
+        gym.Wrapper.__init__(self, env)
+        base = env.unwrapped
+        if not isinstance(base, ExcavationEnv):
+            raise ValueError(f"FollowTimeLimit wraps an ExcavationEnv, got {type(base).__name__}")
+        limit = env.spec.max_episode_steps if env.spec is not None else None
+        if limit is not None:
+            base.set_episode_steps(limit)

@@ -1,6 +1,10 @@
 """The env against Gymnasium's and stable-baselines3's checkers, seeding, state, vector envs."""
 
+import os
 import pickle
+import re
+import subprocess
+import sys
 import warnings
 
 import gymnasium as gym
@@ -9,7 +13,9 @@ import pytest
 from gymnasium.utils.env_checker import check_env as gym_check_env
 
 import gran_env  # noqa: F401
+import sim
 from gran_env.config import ExcavationConfig
+from gran_env.excavation_env import ExcavationEnv
 from gran_env.rewards import DUMP_REWARD_TERMS
 
 VARIANTS = [
@@ -147,6 +153,21 @@ def test_config_validation_names_the_problem():
         gym.make("GranEnv/Excavate-v0", preset="huge")
 
 
+def test_config_accepts_numpy_scalars_and_names_wrong_types():
+    env = gym.make("GranEnv/Excavate-v0", heightmap_size=np.int64(40), scale=np.float32(0.05),
+                   friction_range=(np.float32(0.6), np.float64(0.8)), adaptive=np.bool_(False))  # fmt: skip
+    cfg = env.unwrapped.config
+    assert type(cfg.heightmap_size) is int and type(cfg.scale) is float and type(cfg.adaptive) is bool
+    assert env.observation_space["heightmap"].shape == (1, 40, 40)
+    env.close()
+    for key, value, expected in (("control_dt", "0.1", "a number"), ("heightmap_size", 64.0, "an int"),
+                                 ("hr_per_lr", True, "an int"), ("dump_weight", None, "a number")):  # fmt: skip
+        with pytest.raises(ValueError, match=rf"{key} = {re.escape(repr(value))} \(\w+\); expected {expected}"):
+            gym.make("GranEnv/Excavate-v0", **{key: value})
+    with pytest.raises(ValueError, match="adaptive"):
+        ExcavationConfig(adaptive="yes")
+
+
 def test_mass_bookkeeping_over_random_steps(make_env, plate_distance):
     env = make_env(max_episode_steps=2000)
     obs, info = env.reset(seed=1)
@@ -180,6 +201,54 @@ def test_pickle_and_async_vector_env():
     obs, r, term, trunc, _ = vec.step(vec.action_space.sample())
     assert r.shape == (2,)
     vec.close()
+
+
+def _run_python(code: str, timeout: float = 120.0, **env_vars) -> subprocess.CompletedProcess:
+    env = {**os.environ, **env_vars}
+    return subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=timeout, env=env)
+
+
+def test_async_vector_env_with_the_default_fork_context():
+    """The README's ``make_vec(..., vectorization_mode="async", num_threads=1)``: forked workers
+    reset and step; the parent never starts numba's thread pool (a GNU OpenMP pool in the parent
+    makes a forked child abort)."""
+    code = (
+        "import gymnasium as gym, gran_env\n"
+        "from numba.np.ufunc import parallel\n"
+        "v = gym.make_vec('GranEnv/Excavate-v0', num_envs=2, vectorization_mode='async', num_threads=1,"
+        " scale=0.05)\n"
+        "obs, _ = v.reset(seed=0)\n"
+        "assert obs['heightmap'].shape == (2, 1, 64, 64)\n"
+        "obs, r, term, trunc, _ = v.step(v.action_space.sample())\n"
+        "assert r.shape == (2,)\n"
+        "v.close()\n"
+        "assert not parallel._is_initialized\n"
+        "print('ok')\n"
+    )
+    res = _run_python(code)
+    assert res.returncode == 0 and "fork()" not in res.stderr, res.stderr[-3000:]
+    assert res.stdout.strip().endswith("ok")
+
+
+def test_num_threads_is_applied_at_reset_and_step_not_at_construction():
+    code = (
+        "import threading, numba, gymnasium as gym, gran_env\n"
+        "from numba.np.ufunc import parallel\n"
+        "env = gym.make('GranEnv/Excavate-v0', num_threads=1, scale=0.05)\n"
+        "assert not parallel._is_initialized, 'the constructor started the thread pool'\n"
+        "env.reset(seed=0)\n"
+        "assert numba.get_num_threads() == 1, numba.get_num_threads()\n"
+        "seen = []\n"
+        "def worker():\n"
+        "    env.step(env.action_space.sample())\n"
+        "    seen.append(numba.get_num_threads())\n"
+        "t = threading.Thread(target=worker); t.start(); t.join()\n"
+        "assert seen == [1], seen\n"
+        "print('ok')\n"
+    )
+    res = _run_python(code, NUMBA_NUM_THREADS="2")
+    assert res.returncode == 0, res.stderr[-3000:]
+    assert res.stdout.strip().endswith("ok")
 
 
 def test_sb3_subproc_vec_env_and_ppo_smoke():
@@ -278,3 +347,112 @@ def test_adaptive_env_keeps_its_contracts_and_merges(make_env, plate_distance):
     for _ in range(25):
         env.step(np.zeros(3, dtype=np.float32))
     assert env.unwrapped.sim.lr.n < 0.6 * n0
+
+
+def _time_left_trace(env, steps):
+    """Time-left entries from reset on, and the truncation flags of the steps."""
+    obs, _ = env.reset(seed=0)
+    left, truncs = [float(obs["bucket"][10])], []
+    for _ in range(steps):
+        obs, _, term, trunc, _ = env.step(np.zeros(env.action_space.shape, dtype=np.float32))
+        assert not term
+        left.append(float(obs["bucket"][10]))
+        truncs.append(trunc)
+    return left, truncs
+
+
+def test_time_left_counts_down_to_the_time_limit_of_gym_make():
+    env = gym.make("GranEnv/Excavate-v0", max_episode_steps=5, scale=0.05)
+    # the limit survives re-making from the spec and pickling
+    for e in (env, gym.make(env.spec), pickle.loads(pickle.dumps(env))):
+        left, truncs = _time_left_trace(e, 5)
+        assert left == pytest.approx([1.0, 0.8, 0.6, 0.4, 0.2, 0.0], abs=1e-6)
+        assert truncs == [False] * 4 + [True]
+        assert e.unwrapped.episode_steps == 5
+        e.close()
+    env.close()
+    vec = gym.make_vec("GranEnv/Excavate-v0", num_envs=1, vectorization_mode="sync", max_episode_steps=4, scale=0.05)
+    assert vec.envs[0].unwrapped.episode_steps == 4
+    vec.close()
+    env = gym.make("GranEnv/Excavate-v0", scale=0.05)  # the registered limit
+    left, _ = _time_left_trace(env, 1)
+    assert left[1] == pytest.approx(1.0 - 1 / gran_env.MAX_EPISODE_STEPS)
+    env.close()
+
+
+def test_time_left_of_a_directly_built_env_follows_episode_steps():
+    env = ExcavationEnv(scale=0.05, episode_steps=4)
+    assert _time_left_trace(env, 4)[0] == pytest.approx([1.0, 0.75, 0.5, 0.25, 0.0], abs=1e-6)
+    with pytest.raises(ValueError, match="episode_steps"):
+        env.set_episode_steps(0)
+    env = gym.make("GranEnv/Excavate-v0", max_episode_steps=-1, scale=0.05, episode_steps=8)  # no TimeLimit
+    assert env.unwrapped.episode_steps == 8
+    from gran_env.excavation_env import FollowTimeLimit
+
+    with pytest.raises(ValueError, match="ExcavationEnv"):
+        FollowTimeLimit(gym.make("CartPole-v1"))
+
+
+def test_state_of_another_configuration_raises_and_env_survives(make_env):
+    env = make_env(scale=0.05, hr_per_lr=4)
+    env.reset(seed=0)
+    own = env.unwrapped.get_state()
+    for other, field in (({"hr_per_lr": 8}, "hr_per_lr"), ({"scale": 0.06, "hr_per_lr": 4}, "scale"),
+                         ({"hr_per_lr": 4, "substeps": 4}, "substeps")):  # fmt: skip
+        donor = make_env(**{"scale": 0.05, **other})
+        donor.reset(seed=1)
+        with pytest.raises(ValueError, match=rf"another configuration: {field}=\S+ in the state, \S+ in this env"):
+            env.unwrapped.set_state(donor.unwrapped.get_state())
+    for bad in ({k: v for k, v in own.items() if k != "config"}, {**own, "config": np.zeros(3)}):
+        with pytest.raises(ValueError, match="config"):
+            env.unwrapped.set_state(bad)
+    # the env is untouched and still restores its own states; other fields may differ
+    assert env.unwrapped.sim.hr.n == 4 * env.unwrapped.sim.lr.n
+    env.step(env.action_space.sample())
+    env.unwrapped.set_state(own)
+    env.step(env.action_space.sample())
+    reweighted = make_env(scale=0.05, hr_per_lr=4, dump_weight=1.0, heightmap_size=40)
+    reweighted.reset(seed=2)
+    reweighted.unwrapped.set_state(own)
+    reweighted.step(reweighted.action_space.sample())
+    # a value recorded in its field's type: scale=1 and scale=1.0 are the same configuration
+    assert ExcavationEnv(scale=1)._state_config() == ExcavationEnv(scale=1.0)._state_config()
+
+
+def test_reset_rejects_unknown_options_and_lists_the_accepted_ones(make_env):
+    env = make_env(scale=0.05)
+    for bad in ({"unknown": 1}, {"seed": 3, "mound_height": 0.1}):
+        with pytest.raises(ValueError, match=r"unknown option key\(s\) .*accepted option keys: none"):
+            env.reset(seed=0, options=bad)
+    with pytest.raises(ValueError, match="options must be a dict"):
+        env.unwrapped.reset(seed=0, options=[("unknown", 1)])
+    obs, info = env.reset(seed=0, options={})
+    assert env.observation_space.contains(obs)
+    env.reset(seed=0, options=None)
+
+
+def test_info_is_deterministic_and_timings_are_opt_in(make_env):
+    from gymnasium.utils.env_checker import data_equivalence
+
+    from gran_env import excavation_env
+
+    assert not hasattr(excavation_env, "Timings")
+    infos = []
+    for _ in range(2):
+        env = make_env(scale=0.05)
+        _, info = env.reset(seed=5)
+        env.action_space.seed(5)
+        trace = [info]
+        for _ in range(3):
+            trace.append(env.step(env.action_space.sample())[4])
+        infos.append(trace)
+    assert all("timings_ms" not in info for info in infos[0])
+    assert data_equivalence(infos[0], infos[1], exact=True)
+    env = make_env(scale=0.05, report_timings=True)
+    _, info = env.reset(seed=5)
+    info = env.step(env.action_space.sample())[4]
+    timings = info["timings_ms"]
+    assert type(timings) is dict and set(timings) == set(sim.PHASES)
+    assert timings["total"] > 0 and all(v >= 0 for v in timings.values())
+    with pytest.raises(ValueError, match="report_timings"):
+        ExcavationConfig(report_timings=1)
