@@ -28,7 +28,7 @@ from sim.kernels.upsample import sphere_cap_heights
 from sim.neighbors import NeighborGrid
 from sim.params import SimParams
 from sim.state import FLAG_MOVED, FLAG_SETTLE, HELD_SLOTS, LRView, ParticleState
-from sim.upsample import HRParticles, _check_map_args
+from sim.upsample import HRParticles, map_area
 
 #: Phase names of :attr:`Simulator.timings_ms`: the paper's Table 1 (LR update, HR update,
 #: neighbour search, total) and the adaptivity pass, which is part of the LR update (0 in fixed mode).
@@ -404,10 +404,9 @@ class Simulator:
         height. A cheap LR-only height field, used for the angle-of-repose fit and as the
         reference for the HR heightmap.
         """
-        x0, y0, x1, y1, nx, ny = _check_map_args(bounds, shape)
-        out = np.empty((nx, ny))
-        sphere_cap_heights(self.state.x, self.state.radius, self.state.n, x0, y0, x1, y1, nx, ny,
-                           self.domain_lo[2], out)  # fmt: skip
+        area = map_area(bounds, shape, self.domain_lo[2])
+        out = np.empty((area.nx, area.ny))
+        sphere_cap_heights(self.state.x, self.state.radius, self.state.n, area, out)
         return out
 
     def heightmap(self, bounds, shape) -> np.ndarray:

@@ -12,6 +12,10 @@ import numpy as np
 
 from sim.kernels.neighbors import assign_cells, counting_sort
 from sim.kernels.upsample import (
+    BucketLoad,
+    Grains,
+    MapArea,
+    MapBuffers,
     advect,
     gather_sorted,
     heightmap,
@@ -156,6 +160,10 @@ class HRParticles:
         self._advect(dt, force=force)
         self.updates += 1
 
+    def _grains(self) -> Grains:
+        """The grain arrays as a kernel argument group."""
+        return Grains(self.x, self.v, self.lost, self.alpha, self._still)
+
     def _advect(self, dt: float, project_only: bool = False, force: bool = True) -> None:
         s = self._sim
         st = s.state
@@ -239,24 +247,26 @@ class HRParticles:
         (its load) are left out; empty cells hold the floor height, and isolated empty cells
         among filled ones take their neighbours' mean.
         """
-        x0, y0, x1, y1, nx, ny = _check_map_args(bounds, shape)
         s = self._sim
-        b = s.bucket
-        has_bucket = b is not None
-        rot = b.rotation if has_bucket else np.eye(3)
-        trans = b.position if has_bucket else np.zeros(3)
-        if has_bucket:  # world box around the load volume: only grains inside are tested
-            corners = (self._load_box[0, :3] + self._load_box[0, 3:] * _SIGNS) @ rot.T + trans
+        area = map_area(bounds, shape, s.domain_lo[2])
+        if self._maps is None or self._maps.shape[1:] != (area.nx, area.ny):
+            self._maps = np.empty((numba.config.NUMBA_NUM_THREADS, area.nx, area.ny), dtype=np.float32)
+            self._map_scratch = np.empty((area.nx, area.ny), dtype=np.float32)
+        bufs = MapBuffers(self._keep, self._maps[: numba.get_num_threads()], self._map_scratch)
+        out = np.empty((area.nx, area.ny), dtype=np.float32)
+        heightmap(self._grains(), self.n, self.radius, area, self._bucket_load(), bufs, out)
+        return out
+
+    def _bucket_load(self) -> BucketLoad:
+        """The bucket's inner volume and its world bounding box (only grains inside that box are tested)."""
+        s = self._sim
+        pose = s.bucket_pose()
+        has_bucket = s.bucket is not None
+        if has_bucket:
+            corners = (self._load_box[0, :3] + self._load_box[0, 3:] * _SIGNS) @ pose.rot.T + pose.trans
             self._load_world[0] = corners.min(axis=0)
             self._load_world[1] = corners.max(axis=0)
-        if self._maps is None or self._maps.shape[1:] != (nx, ny):
-            self._maps = np.empty((numba.config.NUMBA_NUM_THREADS, nx, ny), dtype=np.float32)
-            self._map_scratch = np.empty((nx, ny), dtype=np.float32)
-        out = np.empty((nx, ny), dtype=np.float32)
-        heightmap(self.x, self.n, self.radius, self.alpha, x0, y0, x1, y1, nx, ny, s.domain_lo[2], has_bucket,
-                  s._bucket_boxes, rot, trans, self._load_box, self._load_world[0], self._load_world[1], self._keep,
-                  self._maps[: numba.get_num_threads()], self._map_scratch, out)  # fmt: skip
-        return out
+        return BucketLoad(has_bucket, pose.rot, pose.trans, self._load_box, self._load_world[0], self._load_world[1])
 
     def snapshot(self) -> dict[str, np.ndarray]:
         """Plain-array copy of the grain state."""
@@ -280,8 +290,14 @@ class HRParticles:
         self.updates = int(np.asarray(snap.get("hr_updates", 0)))
 
 
-def _check_map_args(bounds, shape) -> tuple[float, float, float, float, int, int]:
-    """Validate heightmap ``bounds`` (x_min, y_min, x_max, y_max) [m] and ``shape`` (nx, ny)."""
+def map_area(bounds, shape, floor: float) -> MapArea:
+    """Validate height map ``bounds`` (x_min, y_min, x_max, y_max) [m] and ``shape`` (nx, ny).
+
+    Returns the map's cells with ``floor`` [m], the height of cells nothing reaches.
+
+    Raises:
+        ValueError: the bounds are not finite and increasing, or the shape not two ints in [1, 4096].
+    """
     try:
         x0, y0, x1, y1 = (float(v) for v in bounds)
         nx, ny = shape
@@ -294,4 +310,4 @@ def _check_map_args(bounds, shape) -> tuple[float, float, float, float, int, int
     for v in (nx, ny):
         if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or not 1 <= v <= 4096:
             raise ValueError(f"shape must be two ints in [1, 4096], got {shape}")
-    return x0, y0, x1, y1, int(nx), int(ny)
+    return MapArea(x0, y0, x1, y1, int(nx), int(ny), floor)

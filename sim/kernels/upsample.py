@@ -5,6 +5,7 @@ particles, and never feed back into the LR dynamics.
 """
 
 import math
+from typing import NamedTuple
 
 import numpy as np
 from numba import prange
@@ -21,6 +22,68 @@ MARK_ALL_SHARE = 4
 
 #: Blend threshold c1 = w(r_j) for support h_j = 3 r_j: (1 - 1/9)^3.
 C1 = 512.0 / 729.0
+
+
+class Grains(NamedTuple):
+    """The HR grains' state; rows index grains, the first ``m`` are live."""
+
+    x: np.ndarray
+    """Positions [m], (>= m, 3) float64."""
+    v: np.ndarray
+    """Velocities [m/s], (>= m, 3) float64."""
+    lost: np.ndarray
+    """Time spent without an LR neighbour [s], (>= m,) float64."""
+    alpha: np.ndarray
+    """Blend factor of the last update (0 carried by the LR field, 1 ballistic), (>= m,) float64."""
+    still: np.ndarray
+    """Whether the last update changed nothing (a fixed point of the update), (>= m,) bool."""
+
+
+class MapArea(NamedTuple):
+    """The cells of a height map: ``nx`` x ``ny`` equal cells over [x0, x1] x [y0, y1]."""
+
+    x0: float
+    """Low x edge [m]."""
+    y0: float
+    """Low y edge [m]."""
+    x1: float
+    """High x edge [m], > x0."""
+    y1: float
+    """High y edge [m], > y0."""
+    nx: int
+    """Cells along x."""
+    ny: int
+    """Cells along y."""
+    floor: float
+    """Height of a cell nothing reaches [m]."""
+
+
+class BucketLoad(NamedTuple):
+    """The bucket's inner volume, whose grains (its load) :func:`heightmap` leaves out."""
+
+    has_bucket: bool
+    """Whether there is a bucket (otherwise no grain is left out for it)."""
+    rot: np.ndarray
+    """Body-to-world rotation, (3, 3)."""
+    trans: np.ndarray
+    """Body origin in the world [m], (3,)."""
+    box: np.ndarray
+    """The inner volume in the body frame, centre and half extents [m], (1, 6)."""
+    lo: np.ndarray
+    """Low corner of its world bounding box [m], (3,); only grains inside the box are tested."""
+    hi: np.ndarray
+    """High corner of that box [m], (3,)."""
+
+
+class MapBuffers(NamedTuple):
+    """Scratch of :func:`heightmap`."""
+
+    keep: np.ndarray
+    """Per grain, whether it is splatted, (>= m,) bool."""
+    partial: np.ndarray
+    """One map per chunk of grains, (chunks >= 1, nx, ny) float32."""
+    scratch: np.ndarray
+    """Work map, (nx, ny) float32."""
 
 
 @njit()
@@ -453,64 +516,60 @@ def reseed_lost(xh, vh, lost, m, max_lost, lr_x, lr_v, lr_r, n_lr, picks, offset
 
 
 @pnjit()
-def heightmap(xh, m, r_hr, alpha, x0, y0, x1, y1, nx, ny, floor, has_bucket, bucket_boxes, b_rot, b_trans,
-              load_box, load_lo, load_hi, keep, partial, scratch, out):  # fmt: skip
-    """Surface height field [m] from HR grains: a sphere-cap splat of every grain.
+def heightmap(grains, m, r_hr, area, load, bufs, out):
+    """Surface height field [m] from the first ``m`` grains (radius ``r_hr`` [m]): a sphere-cap splat.
 
-    Each grain raises the cells it reaches to the top of its sphere (radius ``r_hr``), so the
-    map does not depend on whether the cell is smaller or larger than the grain spacing.
-    Grains that are airborne (blend factor ``alpha`` = 1: no LR neighbour carries them) and
-    grains inside the bucket's inner volume (the load, ``load_box`` = body-frame centre and
-    half extents, (1, 6)) are left out, so the map shows the terrain. Cells that no grain
-    reaches hold ``floor``, except isolated holes, which :func:`fill_holes` closes.
+    Each grain raises the cells it reaches to the top of its sphere, so the map does not depend
+    on whether the cell is smaller or larger than the grain spacing. Grains that are airborne
+    (``alpha`` = 1: no LR neighbour carries them) and grains inside the bucket's inner volume
+    (``load``) are left out, so the map shows the terrain. Cells that no grain reaches hold
+    ``area.floor``, except isolated holes, which :func:`fill_holes` closes.
 
     Two passes, exact: the first raises each grain's own cell to its top (z + r, no square
     root); the second splats only grains that could still raise one of the cells they reach
     (most grains lie below the surface and are skipped, most of them after one look at a
-    precomputed neighbourhood minimum). Each pass runs over ``partial.shape[0]`` contiguous
+    precomputed neighbourhood minimum). Each pass runs over ``bufs.partial.shape[0]`` contiguous
     chunks of grains in parallel (one per thread), each into its own map, combined by a
     maximum, which does not depend on the order: the result is the same for any chunk count.
-
-    Args:
-        xh: HR positions [m], (>= m, 3). m: count. r_hr: HR radius [m]. alpha: (>= m,).
-        x0, y0, x1, y1: covered rectangle [m]. nx, ny: cells along x and y.
-        floor: height of empty cells [m].
-        has_bucket, bucket_boxes, b_rot, b_trans: the bucket pose (for the in-bucket test).
-        load_box: (1, 6) body-frame box of the bucket's inner volume.
-        load_lo, load_hi: (3,) world box around it [m]; only grains inside are tested.
-        keep: scratch (>= m,) bool. partial: scratch (chunks, nx, ny) float32, chunks >= 1.
-        scratch: (nx, ny) float32 work array. out: output (nx, ny) float32.
+    ``out`` is the (nx, ny) float32 output.
     """
+    partial = bufs.partial
+    keep = bufs.keep
+    scratch = bufs.scratch
     chunks = partial.shape[0]
     for t in prange(chunks):
-        _own_cell_tops(xh, t * m // chunks, (t + 1) * m // chunks, r_hr, alpha, x0, y0, x1, y1, floor, has_bucket,
-                       bucket_boxes, b_rot, b_trans, load_box, load_lo, load_hi, keep, partial[t])  # fmt: skip
+        _own_cell_tops(grains, t * m // chunks, (t + 1) * m // chunks, r_hr, area, load, keep, partial[t])
     _max_of_maps(partial, out)
-    reach = int(r_hr * nx / (x1 - x0)) + 1, int(r_hr * ny / (y1 - y0)) + 1
+    reach = int(r_hr * area.nx / (area.x1 - area.x0)) + 1, int(r_hr * area.ny / (area.y1 - area.y0)) + 1
     _window_min(out, reach[0], reach[1], scratch)
     for t in prange(chunks):
         partial[t, :, :] = out
-        _splat_higher(xh, t * m // chunks, (t + 1) * m // chunks, r_hr, x0, y0, x1, y1, keep, scratch, partial[t])
+        _splat_higher(grains.x, t * m // chunks, (t + 1) * m // chunks, r_hr, area, keep, scratch, partial[t])
     _max_of_maps(partial, out)
-    fill_holes(out, floor, scratch)
+    fill_holes(out, area.floor, scratch)
 
 
 @njit()
-def _own_cell_tops(xh, i0, i1, r_hr, alpha, x0, y0, x1, y1, floor, has_bucket, bucket_boxes, b_rot, b_trans,
-                   load_box, load_lo, load_hi, keep, part):  # fmt: skip
+def _own_cell_tops(grains, i0, i1, r_hr, area, load, keep, part):
     """First pass of :func:`heightmap` over grains i0:i1: which to keep, and their own cells' tops."""
+    xh = grains.x
+    alpha = grains.alpha
+    x0 = area.x0
+    y0 = area.y0
+    lo = load.lo
+    hi = load.hi
     nx, ny = part.shape
-    ix = nx / (x1 - x0)
-    iy = ny / (y1 - y0)
-    part[:, :] = floor
+    ix = nx / (area.x1 - x0)
+    iy = ny / (area.y1 - y0)
+    part[:, :] = area.floor
     for i in range(i0, i1):
         px = xh[i, 0]
         py = xh[i, 1]
         pz = xh[i, 2]
         ok = alpha[i] < 1.0
-        if (ok and has_bucket and load_lo[0] <= px <= load_hi[0] and load_lo[1] <= py <= load_hi[1]
-                and load_lo[2] <= pz <= load_hi[2]):  # fmt: skip
-            phi, _, _, _ = rigid_sdf(px, py, pz, load_box, b_rot, b_trans, 0.0)
+        if (ok and load.has_bucket and lo[0] <= px <= hi[0] and lo[1] <= py <= hi[1]
+                and lo[2] <= pz <= hi[2]):  # fmt: skip
+            phi, _, _, _ = rigid_sdf(px, py, pz, load.box, load.rot, load.trans, 0.0)
             ok = phi > 0.0
         keep[i] = ok
         if ok:
@@ -523,15 +582,17 @@ def _own_cell_tops(xh, i0, i1, r_hr, alpha, x0, y0, x1, y1, floor, has_bucket, b
 
 
 @njit()
-def _splat_higher(xh, i0, i1, r_hr, x0, y0, x1, y1, keep, low, part):
+def _splat_higher(xh, i0, i1, r_hr, area, keep, low, part):
     """Second pass of :func:`heightmap` over grains i0:i1: splat those that can raise a cell of ``part``.
 
     ``low`` (nx, ny) is a lower bound of ``part`` over every cell a grain centred in that cell
     can reach: a grain whose top is not above it is skipped without looking further.
     """
+    x0 = area.x0
+    y0 = area.y0
     nx, ny = part.shape
-    hx = (x1 - x0) / nx
-    hy = (y1 - y0) / ny
+    hx = (area.x1 - x0) / nx
+    hy = (area.y1 - y0) / ny
     ix = 1.0 / hx
     iy = 1.0 / hy
     ra = r_hr * ix
@@ -630,20 +691,22 @@ def _splat_sphere(out, cx, cy, cz, r, x0, y0, hx, hy, nx, ny):
 
 
 @njit()
-def sphere_cap_heights(x, r, n, x0, y0, x1, y1, nx, ny, floor, out):
-    """Highest point of the union of spheres (centres ``x``, radii ``r``) over each cell [m].
+def sphere_cap_heights(x, r, n, area, out):
+    """Highest point of the union of spheres (centres ``x``, radii ``r``, the first ``n``) over each cell [m].
 
-    ``out`` (nx, ny) float64 holds, per cell, the maximum over spheres of z + sqrt(r^2 - d^2),
-    with d the horizontal distance from the sphere centre to the nearest point of the cell, or
-    ``floor`` where no sphere reaches the cell.
+    ``out`` (area.nx, area.ny) float64 holds, per cell, the maximum over spheres of
+    z + sqrt(r^2 - d^2), with d the horizontal distance from the sphere centre to the nearest
+    point of the cell, or ``area.floor`` where no sphere reaches the cell.
     """
+    nx = area.nx
+    ny = area.ny
     for a in range(nx):
         for b in range(ny):
-            out[a, b] = floor
-    hx = (x1 - x0) / nx
-    hy = (y1 - y0) / ny
+            out[a, b] = area.floor
+    hx = (area.x1 - area.x0) / nx
+    hy = (area.y1 - area.y0) / ny
     for i in range(n):
-        _splat_sphere(out, x[i, 0], x[i, 1], x[i, 2], r[i], x0, y0, hx, hy, nx, ny)
+        _splat_sphere(out, x[i, 0], x[i, 1], x[i, 2], r[i], area.x0, area.y0, hx, hy, nx, ny)
 
 
 @pnjit()

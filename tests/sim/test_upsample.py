@@ -96,9 +96,9 @@ def test_heightmap_is_the_exact_splat_of_the_kept_grains_with_any_thread_count(t
         maps.append(s.heightmap(bounds, (50, 40)))
     np.testing.assert_array_equal(maps[0], maps[1])
     kept = (h.alpha < 1.0) & ~s.bucket.inside(h.x)
-    ref = np.empty((50, 40))
-    sphere_cap_heights(h.x[kept], np.full(kept.sum(), h.radius), int(kept.sum()), *bounds, 50, 40,
-                       s.domain_lo[2], ref)  # fmt: skip
+    area = sim.upsample.map_area(bounds, (50, 40), s.domain_lo[2])
+    ref = np.empty((area.nx, area.ny))
+    sphere_cap_heights(h.x[kept], np.full(kept.sum(), h.radius), int(kept.sum()), area, ref)
     ref = ref.astype(np.float32)
     fill_holes(ref, np.float32(s.domain_lo[2]), np.empty_like(ref))
     np.testing.assert_allclose(maps[0], ref, rtol=0, atol=1e-6)
