@@ -10,10 +10,17 @@ from __future__ import annotations
 import numba
 import numpy as np
 
+from sim.kernels.groups import Grid
 from sim.kernels.neighbors import assign_cells, counting_sort
 from sim.kernels.upsample import (
+    Activity,
+    AdvectRule,
     BucketLoad,
+    BucketMotion,
+    Candidates,
     Grains,
+    LRChange,
+    LRField,
     MapArea,
     MapBuffers,
     advect,
@@ -57,9 +64,6 @@ class HRParticles:
         n_reseeded: grains re-seeded in the last update.
     """
 
-    #: Support radius of an LR particle's velocity kernel, in its radii (h_j = 3 r_j; the
-    #: advection kernel's weight is written for this value).
-    SUPPORT = FIELD_SUPPORT
     #: A grain slower than this [m/s] after its update stops: without it a grain resting on the
     #: floor outside the LR spheres keeps a geometrically decaying creep and is never still.
     REST_SPEED = 1e-4
@@ -92,9 +96,10 @@ class HRParticles:
         # query grid: cells of half the largest support, a 5 x 5 x 5 stencil, fitted each update
         # to the LR bounding box (about 4x fewer candidates than one support-sized cell)
         self.reach_cells = 2
-        self._cell = 3.0 * sim.max_radius / self.reach_cells
-        self.grid = NeighborGrid(sim.domain_lo - 3.0 * sim.max_radius, sim.domain_hi + 3.0 * sim.max_radius,
-                                 self._cell, sim.state.capacity, 8)  # fmt: skip
+        self._cell = FIELD_SUPPORT * sim.max_radius / self.reach_cells
+        self.grid = NeighborGrid(sim.domain_lo - FIELD_SUPPORT * sim.max_radius,
+                                 sim.domain_hi + FIELD_SUPPORT * sim.max_radius, self._cell, sim.state.capacity,
+                                 8)  # fmt: skip
         b = sim.bucket
         self._load_box = np.zeros((1, 6))
         if b is not None:
@@ -113,10 +118,10 @@ class HRParticles:
         self._active = np.zeros(self.grid.max_cells, dtype=np.uint8)
         self._keep = np.zeros(self.n, dtype=np.bool_)
         workers = numba.config.NUMBA_NUM_THREADS
-        self._buf = np.zeros((workers, 7, cap))
-        self._buf_idx = np.zeros((workers, cap), dtype=np.int64)
+        self._candidates = Candidates(np.zeros((workers, 7, cap)), np.zeros((workers, cap), dtype=np.int64))
         self._near = np.zeros((2, 3))
         self._load_world = np.zeros((2, 3))
+        self._zero3 = np.zeros(3)
         self.updates = 0
         self._identity = np.arange(self.n, dtype=np.int64)
         # the old spheres of a pass's merges, binned by centre (cells of the largest radius)
@@ -154,8 +159,8 @@ class HRParticles:
             offsets = np.zeros((self.n, 3))
             picks[lost] = s.rng.random(k)
             offsets[lost] = unit_ball(s.rng, (k,))
-            self.n_reseeded = reseed_lost(self.x, self.v, self.lost, self.n, self.MAX_LOST, s.state.x, s.state.v,
-                                          s.state.radius, s.lr.n, picks, offsets)  # fmt: skip
+            self.n_reseeded = reseed_lost(self._grains(), self.n, self.MAX_LOST, s.state.x, s.state.v, s.state.radius,
+                                          s.lr.n, picks, offsets)  # fmt: skip
             force = True
         self._advect(dt, force=force)
         self.updates += 1
@@ -165,59 +170,77 @@ class HRParticles:
         return Grains(self.x, self.v, self.lost, self.alpha, self._still)
 
     def _advect(self, dt: float, project_only: bool = False, force: bool = True) -> None:
+        """Advect every grain for ``dt`` [s]; ``project_only``: only project them out of the colliders.
+
+        A projection keeps the grains' velocities, lost times and still flags (it runs on copies).
+        """
         s = self._sim
         st = s.state
+        field, grid = self._sort_lr()
+        lr = LRChange(st.x, st.x_frame, st.radius, st.r_frame, st.v, st.flags)
+        everything = mark_active_cells(lr, st.n, FLAG_MOVED, grid, force or project_only, self._active)
+        order = self._visit_order(grid, sort=not project_only and self.updates % self.SORT_EVERY == 0,
+                                  everything=everything)  # fmt: skip
+        motion = self._bucket_motion()
+        activity = Activity(self._active, self._near[0], self._near[1])
+        grains = self._grains()
+        if project_only:
+            grains = Grains(self.x, np.zeros_like(self.v), self.lost.copy(), self.alpha, np.zeros_like(self._still))
+        gravity = self._zero3 if project_only else s.gravity
+        rule = AdvectRule(dt, gravity, self.C2, self.tether, self.radius, self.REST_SPEED)
+        advect(grains, self.n, field, grid, s.colliders, motion, activity, rule, order, numba.get_num_threads(),
+               self._candidates)  # fmt: skip
+
+    def _sort_lr(self) -> tuple[LRField, Grid]:
+        """Fit the query grid to the LR particles, sort them into it and gather the field in that order."""
+        st = self._sim.state
         g = self.grid
         r_max = float(st.radius[: st.n].max()) if st.n else 0.0
         if st.n:
-            h = 3.0 * r_max
+            h = FIELD_SUPPORT * r_max
             g.inv_h = 1.0 / max(h / self.reach_cells, 1e-9)
             g.cell_size = 1.0 / g.inv_h
             lo = st.x[: st.n].min(axis=0) - h
             hi = st.x[: st.n].max(axis=0) + h
             g.refit(lo, hi)
         g.sort(st.x, st.n)
-        gather_sorted(g.order, st.n, st.x, st.v, st.radius, self._lr_x, self._lr_v, self._lr_r, self._inv_r2)
-        everything = mark_active_cells(st.x, st.x_frame, st.radius, st.r_frame, st.n, st.v, st.flags, FLAG_MOVED,
-                                       self.SUPPORT, g.origin, g.inv_h, g.dims, force or project_only,
-                                       self._active)  # fmt: skip
-        # the advection visits the grains cell by cell: keep them in cell order in memory, and
-        # when most of them need an update, visit them through a fresh cell index
+        field = LRField(self._lr_x, self._lr_v, self._lr_r, self._inv_r2, r_max, self.reach_cells)
+        gather_sorted(g.order, st.n, st.x, st.v, st.radius, field)
+        return field, g.cells()
+
+    def _visit_order(self, grid: Grid, sort: bool, everything: bool) -> np.ndarray:
+        """The order in which :func:`advect` visits the grains; with ``sort``, first sort them in memory.
+
+        The advection visits the grains cell by cell: keep them in cell order in memory, and when
+        most of them need an update (``everything``), visit them through a fresh cell index.
+        """
         order = self._identity
-        sort = not project_only and self.updates % self.SORT_EVERY == 0
         if sort or everything:
-            assign_cells(self.x, self.n, g.origin, g.inv_h, g.dims, self._g_cell)
-            counting_sort(self._g_cell, self.n, g.n_cells, self._g_count, self._g_order)
+            assign_cells(self.x, self.n, grid.origin, grid.inv_h, grid.dims, self._g_cell)
+            counting_sort(self._g_cell, self.n, self.grid.n_cells, self._g_count, self._g_order)
             if sort:
-                permute_grains(self._g_order, self.n, self.x, self.v, self.lost, self.alpha, self._still, self._tmp3,
-                               self._tmp1)  # fmt: skip
+                permute_grains(self._g_order, self.n, self._grains(), self._tmp3, self._tmp1)
             else:
                 order = self._g_order
+        return order
+
+    def _bucket_motion(self) -> BucketMotion:
+        """The bucket's motion; also sets the box around it where grains are always updated (it may have moved)."""
+        s = self._sim
+        pose = s.bucket_pose()
         b = s.bucket
-        has_bucket = b is not None
-        rot = b.rotation if has_bucket else np.eye(3)
-        trans = b.position if has_bucket else np.zeros(3)
-        bvel = b.velocity if has_bucket else np.zeros(3)
-        omega = b.pitch_rate if has_bucket else 0.0
-        if has_bucket:  # grains near the bucket are always updated: it may have moved
-            corners = b.boxes[:, None, :3] + b.boxes[:, None, 3:] * _SIGNS
-            world = corners.reshape(-1, 3) @ rot.T + trans
-            pad = self.radius + np.linalg.norm(b.velocity) * s.params.frame_dt + abs(omega) * s.params.frame_dt * (
-                b.length + b.height) + 0.01  # fmt: skip
-            self._near[0] = world.min(axis=0) - pad
-            self._near[1] = world.max(axis=0) + pad
-        else:
+        if b is None:
             self._near[0] = np.inf
             self._near[1] = -np.inf
-        gravity = np.zeros(3) if project_only else s.gravity
-        lost = self.lost.copy() if project_only else self.lost
-        v = np.zeros_like(self.v) if project_only else self.v
-        still = np.zeros_like(self._still) if project_only else self._still
-        advect(self.x, v, lost, self.n, dt, gravity, self._lr_x, self._lr_v, self._lr_r, self._inv_r2, r_max, g.origin,
-               g.inv_h, g.dims, g.start, self.reach_cells, self.C2, self.tether, s.domain_lo, s.domain_hi, self.radius,
-               s.obstacles, has_bucket, s._bucket_boxes, rot, trans, bvel, omega, self._active, self._near[0],
-               self._near[1], self.alpha, still, self.REST_SPEED, order, numba.get_num_threads(), self._buf,
-               self._buf_idx)  # fmt: skip
+            return BucketMotion(pose.rot, pose.trans, self._zero3, 0.0)
+        omega = b.pitch_rate
+        corners = b.boxes[:, None, :3] + b.boxes[:, None, 3:] * _SIGNS
+        world = corners.reshape(-1, 3) @ pose.rot.T + pose.trans
+        dt = s.params.frame_dt
+        pad = self.radius + np.linalg.norm(b.velocity) * dt + abs(omega) * dt * (b.length + b.height) + 0.01
+        self._near[0] = world.min(axis=0) - pad
+        self._near[1] = world.max(axis=0) + pad
+        return BucketMotion(pose.rot, pose.trans, b.velocity, omega)
 
     def place_in_merged(self, balls: np.ndarray) -> None:
         """Note merged LR particles: the next :meth:`update` carries their grains into the merged spheres.
@@ -237,7 +260,7 @@ class HRParticles:
         centres = np.ascontiguousarray(balls[:, :3])
         g.refit(centres.min(axis=0) - g.cell_size, centres.max(axis=0) + g.cell_size)
         g.sort(centres, k)
-        place_in_merged(self.x, self.n, self._still, balls, g.origin, g.inv_h, g.dims, g.start, g.order)
+        place_in_merged(self.x, self.n, self._still, balls, g.cells())
 
     def heightmap(self, bounds, shape) -> np.ndarray:
         """Surface heights [m] over ``bounds`` = (x_min, y_min, x_max, y_max), (nx, ny) float32.

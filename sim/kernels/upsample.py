@@ -2,9 +2,23 @@
 
 Advection follows Ihmsen et al. (2012); grains collide with the colliders but never with LR
 particles, and never feed back into the LR dynamics.
+
+The kernels take the argument groups below and those of :mod:`sim.kernels.groups`. Rules for
+groups in a ``prange`` kernel (numba 0.68):
+
+- Groups are flat (no group holds another): numba cannot pass a nested named tuple into a
+  ``prange`` body.
+- An array the body writes is taken out of its group before the loop (``xh = grains.x``) and
+  read and written through that one name: writes through a field read inside the body
+  (``grains.x[i, 0] = ...``) are dropped, and so may be those through an array unpacked from a
+  group (``xh, vh = grains``). A called, not inlined kernel may write through a group.
+- :func:`advect` takes every array out before its loop: one read from a group inside the body
+  stops numba hoisting the terms that depend only on it (``dt * gravity[k]``), which changes the
+  fused multiply-adds of its fastmath code, and so the results.
 """
 
 import math
+from fractions import Fraction
 from typing import NamedTuple
 
 import numpy as np
@@ -13,6 +27,7 @@ from numba import prange
 from sim._jit import njit, pnjit
 from sim.kernels.geometry import boxes_sdf, rigid_sdf
 from sim.kernels.neighbors import cell_coords
+from sim.state import FIELD_SUPPORT
 
 #: Sorted grains per work block of :func:`advect`.
 GRAIN_BLOCK = 512
@@ -20,8 +35,14 @@ GRAIN_BLOCK = 512
 #: :func:`mark_active_cells` flags every cell once more than 1 / MARK_ALL_SHARE of the LR move.
 MARK_ALL_SHARE = 4
 
-#: Blend threshold c1 = w(r_j) for support h_j = 3 r_j: (1 - 1/9)^3.
-C1 = 512.0 / 729.0
+#: Squared field support in LR radii: LR particle j reaches a point at d^2 / r_j^2 below this.
+FIELD_SUPPORT2 = FIELD_SUPPORT**2
+
+#: 1 / FIELD_SUPPORT2, the factor of d^2 / r_j^2 in the advection weight.
+_INV_SUPPORT2 = 1.0 / FIELD_SUPPORT2
+
+#: Blend threshold c1 = w(r_j) = (1 - 1 / FIELD_SUPPORT2)^3, correctly rounded (exact rational first).
+C1 = float((1 - 1 / Fraction(FIELD_SUPPORT2)) ** 3)
 
 
 class Grains(NamedTuple):
@@ -37,6 +58,90 @@ class Grains(NamedTuple):
     """Blend factor of the last update (0 carried by the LR field, 1 ballistic), (>= m,) float64."""
     still: np.ndarray
     """Whether the last update changed nothing (a fixed point of the update), (>= m,) bool."""
+
+
+class LRField(NamedTuple):
+    """The LR velocity field that carries the grains: the LR particles in grid-cell order (:func:`gather_sorted`)."""
+
+    x: np.ndarray
+    """Positions [m], (3, >= n) float64."""
+    v: np.ndarray
+    """Velocities [m/s], (3, >= n) float64."""
+    r: np.ndarray
+    """Radii [m], (>= n,) float64."""
+    inv_r2: np.ndarray
+    """1 / radius^2 [1/m^2], (>= n,) float64."""
+    r_max: float
+    """The largest LR radius [m]."""
+    reach: int
+    """Stencil half-width in grid cells; ``reach`` cells span the largest support FIELD_SUPPORT * r_max."""
+
+
+class LRChange(NamedTuple):
+    """The LR particles now and at the start of the frame, which :func:`mark_active_cells` compares."""
+
+    x: np.ndarray
+    """Positions now [m], (>= n, 3) float64."""
+    x_frame: np.ndarray
+    """Positions at the start of the frame [m], (>= n, 3) float64."""
+    radius: np.ndarray
+    """Radii now [m], (>= n,) float64."""
+    r_frame: np.ndarray
+    """Radii at the start of the frame, grown over merged or split balls (``ParticleState.r_frame``) [m], (>= n,)."""
+    v: np.ndarray
+    """Velocities [m/s], (>= n, 3) float64."""
+    flags: np.ndarray
+    """Particle flags (``sim.state.FLAG_*``), (>= n,) int32."""
+
+
+class BucketMotion(NamedTuple):
+    """The bucket's pose and motion during a grain update (identity and at rest without a bucket)."""
+
+    rot: np.ndarray
+    """Body-to-world rotation, (3, 3)."""
+    trans: np.ndarray
+    """Body origin in the world [m], (3,)."""
+    vel: np.ndarray
+    """Velocity of the body origin [m/s], (3,)."""
+    pitch_rate: float
+    """Pitch rate [rad/s]; the pitch turns the body about +y by -pitch_rate."""
+
+
+class Activity(NamedTuple):
+    """Where the LR field may have changed since the last update; :func:`advect` skips resting grains elsewhere."""
+
+    active: np.ndarray
+    """Per grid cell, 0 where the LR field has not changed (:func:`mark_active_cells`), (>= n_cells,) uint8."""
+    near_lo: np.ndarray
+    """Low corner of the box around the bucket, where grains are always updated [m], (3,)."""
+    near_hi: np.ndarray
+    """High corner of that box [m], (3,); below ``near_lo`` on some axis for an empty box."""
+
+
+class AdvectRule(NamedTuple):
+    """The parameters of one :func:`advect` step."""
+
+    dt: float
+    """Step [s]."""
+    gravity: np.ndarray
+    """Gravitational acceleration [m/s^2], (3,)."""
+    c2: float
+    """Dominance threshold of the blend (dimensionless, Ihmsen et al. 2012)."""
+    tether: float
+    """Distance a grain may lie outside all LR spheres before it is pulled back [m]."""
+    r_hr: float
+    """Grain radius [m]."""
+    rest_speed: float
+    """A grain slower than this after its update stops [m/s]."""
+
+
+class Candidates(NamedTuple):
+    """Per-worker buffers of :func:`advect` for the LR candidates of one grid cell."""
+
+    values: np.ndarray
+    """Rows x, y, z [m], vx, vy, vz [m/s], 1 / r^2 [1/m^2] per candidate, (>= workers, 7, >= n) float64."""
+    index: np.ndarray
+    """Sorted LR index per candidate, (>= workers, >= n) int64."""
 
 
 class MapArea(NamedTuple):
@@ -148,9 +253,10 @@ def _gather_candidates(ci, cj, ck, origin, h, dims, reach, start, lr_p, lr_v, lr
     """Copy the LR particles whose support reaches grid cell (ci, cj, ck) into ``buf``; returns the count.
 
     A particle j is kept when the cell's box (unbounded on the grid's border sides, where points
-    are clamped in) lies within its support h_j = 3 r_j. ``lr_p``, ``lr_v`` (3, >= n) and
-    ``lr_inv_r2`` are the LR data in grid order. ``buf`` (7, >= n) receives x, y, z, vx, vy,
-    vz and 1 / r^2; ``idx`` (>= n,) the sorted index.
+    are clamped in) lies within its support FIELD_SUPPORT r_j. ``origin``, ``h`` (the cell edge
+    [m]), ``dims``, ``start``: the grid; ``reach``: the stencil half-width in cells. ``lr_p``,
+    ``lr_v`` (3, >= n) and ``lr_inv_r2`` are the LR data in grid order. ``buf`` (7, >= n)
+    receives x, y, z, vx, vy, vz and 1 / r^2; ``idx`` (>= n,) the sorted index.
     """
     box_lo0, box_hi0 = _slab(origin[0], h, ci, dims[0])
     box_lo1, box_hi1 = _slab(origin[1], h, cj, dims[1])
@@ -163,7 +269,7 @@ def _gather_candidates(ci, cj, ck, origin, h, dims, reach, start, lr_p, lr_v, lr
                 dx = max(box_lo0 - lr_p[0, j], 0.0, lr_p[0, j] - box_hi0)
                 dy = max(box_lo1 - lr_p[1, j], 0.0, lr_p[1, j] - box_hi1)
                 dz = max(box_lo2 - lr_p[2, j], 0.0, lr_p[2, j] - box_hi2)
-                if (dx * dx + dy * dy + dz * dz) * lr_inv_r2[j] < 9.0:
+                if (dx * dx + dy * dy + dz * dz) * lr_inv_r2[j] < FIELD_SUPPORT2:
                     for e in range(3):
                         buf[e, nc] = lr_p[e, j]
                         buf[3 + e, nc] = lr_v[e, j]
@@ -174,56 +280,36 @@ def _gather_candidates(ci, cj, ck, origin, h, dims, reach, start, lr_p, lr_v, lr
 
 
 @pnjit(fastmath={"reassoc", "contract", "nsz"})
-def advect(xh, vh, lost, m, dt, gravity, lr_p, lr_v, lr_r, lr_inv_r2, r_max, origin, inv_h, dims, start, reach,
-           c2, tether, lo, hi, r_hr, obstacles, has_bucket, bucket_boxes, b_rot, b_trans, b_vel, b_omega,
-           active, near_lo, near_hi, alpha_out, still, rest_speed, order, n_workers, buf, buf_idx):  # fmt: skip
-    """Move every HR particle by the LR velocity field for one step ``dt`` [s].
+def advect(grains, m, field, grid, colliders, motion, activity, rule, order, n_workers, cand):
+    """Move the first ``m`` grains by the LR velocity field for one step ``rule.dt`` [s], in place.
 
-    For HR particle i and LR neighbour j (support h_j = 3 r_j):
-    w_ij = max(0, 1 - d^2 / h_j^2)^3, v_bar = sum w v_j / sum w, w_max = max_j w_ij;
-    alpha = 0 inside an LR sphere; outside all of them alpha = 1 - w_max if w_max <= c1 or
-    w_max / sum w >= c2, else 0 (grains inside the sand volume never sink through it at rest);
-    v <- (1 - alpha) v_bar + alpha (v + dt g); x <- x + dt v. Then the HR particle is pulled
-    back toward the nearest LR sphere (nearest in units of its radius) when it is more than
-    ``tether`` outside all of them (with no velocity change), and projected out of the bucket,
-    the obstacles and the container (removing the velocity component into the collider,
-    relative to the bucket's motion). An HR particle with no LR neighbour accumulates ``lost``
-    time [s]; others reset it.
+    Per grain: the field blend (:func:`_field_sums`, :func:`_blend`), x <- x + dt v, the tether
+    (:func:`_nearest_sphere`, :func:`_tether`), the colliders (:func:`_off_bucket`, :func:`_off_boxes`,
+    :func:`_in_container`), the rest rule (:func:`_settle`), :func:`_store`. A grain whose last
+    update was a fixed point (``still``), in a cell where ``activity.active`` is 0 and outside
+    ``activity.near_lo`` .. ``near_hi``, would get the same result again: it is skipped.
 
-    Grains are visited in the given ``order`` (grid-cell order, or the storage order, which
-    :func:`permute_grains` keeps close to it): whenever the cell changes, the LR particles whose
-    support reaches the new cell are copied into a contiguous per-worker buffer, and every
-    grain of the cell runs a branch-free, vectorized loop over that buffer. Worker t takes the
-    blocks t, t + n_workers, ... of ``GRAIN_BLOCK`` grains (interleaved, so resting regions do
-    not unbalance the threads); a cell's buffer does not depend on the worker or on the order,
-    so neither does the result.
-
-    Args:
-        xh, vh: HR positions [m] and velocities [m/s], (m, 3), updated in place.
-        lost: time without LR neighbours [s], (m,), updated.
-        m: number of HR particles. dt: step [s]. gravity: (3,) [m/s^2].
-        lr_p, lr_v: LR positions and velocities in grid-cell order, (3, >= n) (see
-            :func:`gather_sorted`). lr_r, lr_inv_r2: radii and 1 / radius^2 in that order.
-        r_max: the largest LR radius [m].
-        origin, inv_h, dims, start: the LR grid; cell c holds sorted rows start[c]:start[c+1].
-        reach: stencil half-width in cells; ``reach`` cells must span max_j h_j.
-        c2: dominance threshold (0.6). tether: allowed distance outside the LR spheres [m].
-        lo, hi: container corners [m]. r_hr: HR radius [m].
-        obstacles: static boxes (B, 6). has_bucket, bucket_boxes, b_rot, b_trans: the bucket pose.
-        b_vel: bucket origin velocity (3,) [m/s]. b_omega: bucket pitch rate [rad/s].
-        active: per grid cell, 0 where the LR field has not changed since the last update (see
-            :func:`mark_active_cells`). A grain whose last update was a fixed point (``still``),
-            in an inactive cell and outside the box [near_lo, near_hi] around the bucket would
-            get exactly the same result again, so it is skipped.
-        near_lo, near_hi: (3,) box around the bucket [m].
-        alpha_out: output blend factor per HR, (m,).
-        still: per grain, whether its last update changed nothing (position kept, v = 0, some LR
-            neighbour, so ``lost`` stays 0), (m,) bool, updated.
-        rest_speed: a grain left slower than this [m/s] after its update stops (v = 0).
-        order: visiting order of the grains, (>= m,) int64.
-        n_workers: parallel workers (at most ``buf.shape[0]``).
-        buf: candidate buffers, (>= n_workers, 7, >= n) float64. buf_idx: (>= n_workers, >= n) int64.
+    Grains are visited in ``order`` (>= m,) int64 (cell order, or the storage order, which
+    :func:`permute_grains` keeps close to it); ``field`` is sorted by ``grid``. On each change of
+    cell the LR particles reaching it are copied into the worker's buffer of ``cand`` for a
+    vectorized loop. Worker t < n_workers <= ``cand.values.shape[0]`` takes blocks t, t +
+    n_workers, ... of ``GRAIN_BLOCK`` grains (interleaved: resting regions do not unbalance the
+    threads); the result depends on neither the worker nor the order.
     """
+    # the prange body sees plain arrays and scalars only (see the module docstring)
+    xh = grains.x
+    vh = grains.v
+    lost = grains.lost
+    alpha_out = grains.alpha
+    still = grains.still
+    buf = cand.values
+    buf_idx = cand.index
+    lr_p, lr_v, lr_r, lr_inv_r2, r_max, reach = field
+    origin, inv_h, dims, start, _ = grid
+    lo, hi, obstacles, has_bucket, bucket_boxes = colliders
+    b_rot, b_trans, b_vel, b_omega = motion
+    active, near_lo, near_hi = activity
+    dt, gravity, c2, tether, r_hr, rest_speed = rule
     lx = lr_p[0]
     ly = lr_p[1]
     lz = lr_p[2]
@@ -259,121 +345,225 @@ def advect(xh, vh, lost, m, dt, gravity, lr_p, lr_v, lr_r, lr_inv_r2, r_max, ori
                 if c != cur:
                     nc = _gather_candidates(ci, cj, ck, origin, h, dims, reach, start, lr_p, lr_v, lr_inv_r2, cb, cidx)
                     cur = c
-                wsum = 0.0
-                wmax = 0.0
-                sx = 0.0
-                sy = 0.0
-                sz = 0.0
-                best_u = 1e30
-                for q in range(nc):
-                    dx = px - cx[q]
-                    dy = py - cy[q]
-                    dz = pz - cz[q]
-                    # u = d^2 / r_j^2; the support h_j = 3 r_j is u < 9
-                    u = (dx * dx + dy * dy + dz * dz) * cinv[q]
-                    t = max(1.0 - u * (1.0 / 9.0), 0.0)
-                    w = t * t * t
-                    wsum += w
-                    wmax = max(wmax, w)
-                    sx += w * cvx[q]
-                    sy += w * cvy[q]
-                    sz += w * cvz[q]
-                    best_u = min(best_u, u)
-                best_j = -1
-                best_gap = -1.0 if best_u < 1.0 else 1e30
-                if 1.0 <= best_u < 9.0 and (math.sqrt(best_u) - 1.0) * r_max > tether:
-                    # nearest sphere (in units of its radius): a second, rarely needed pass
-                    for q in range(nc):
-                        dx = px - cx[q]
-                        dy = py - cy[q]
-                        dz = pz - cz[q]
-                        if (dx * dx + dy * dy + dz * dz) * cinv[q] == best_u:
-                            best_j = cidx[q]
-                    if best_j >= 0:
-                        best_gap = (math.sqrt(best_u) - 1.0) * lr_r[best_j]
-                if wsum > 0.0:
-                    # inside an LR sphere the grain is carried by the field; outside all of them it
-                    # blends in ballistic motion when far (w_max <= c1) or when one LR particle dominates
-                    if best_gap < 0.0:
-                        alpha = 0.0
-                    else:
-                        alpha = 1.0 - wmax if (wmax <= C1 or wmax / wsum >= c2) else 0.0
-                    inv = 1.0 / wsum
-                    vx = (1.0 - alpha) * sx * inv + alpha * (vh[i, 0] + dt * gravity[0])
-                    vy = (1.0 - alpha) * sy * inv + alpha * (vh[i, 1] + dt * gravity[1])
-                    vz = (1.0 - alpha) * sz * inv + alpha * (vh[i, 2] + dt * gravity[2])
-                    lost[i] = 0.0
-                else:
-                    alpha = 1.0
-                    vx = vh[i, 0] + dt * gravity[0]
-                    vy = vh[i, 1] + dt * gravity[1]
-                    vz = vh[i, 2] + dt * gravity[2]
-                    lost[i] += dt
+                wsum, wmax, sx, sy, sz, best_u = _field_sums(px, py, pz, cx, cy, cz, cvx, cvy, cvz, cinv, nc)
+                best_j, best_gap = _nearest_sphere(px, py, pz, best_u, cx, cy, cz, cinv, cidx, nc, lr_r, r_max, tether)
+                alpha, vx, vy, vz = _blend(vh, lost, i, wsum, wmax, sx, sy, sz, best_gap, c2, dt, gravity)
                 px += dt * vx
                 py += dt * vy
                 pz += dt * vz
-                if best_j >= 0 and best_gap > tether:  # best_j is only looked up when this may hold
-                    # tether: pull back to ``tether`` outside the nearest LR sphere (no velocity change)
-                    dx = px - lx[best_j]
-                    dy = py - ly[best_j]
-                    dz = pz - lz[best_j]
-                    d = math.sqrt(dx * dx + dy * dy + dz * dz)
-                    if d > 0.0:
-                        s = (lr_r[best_j] + tether) / d
-                        px = lx[best_j] + dx * s
-                        py = ly[best_j] + dy * s
-                        pz = lz[best_j] + dz * s
-                # colliders: bucket, obstacles, then the container (which wins)
-                for _ in range(3 if has_bucket else 0):  # repeated: a grain in a corner touches two plates
-                    phi, nx, ny, nz = rigid_sdf(px, py, pz, bucket_boxes, b_rot, b_trans, r_hr)
-                    if phi < r_hr:
-                        px += (r_hr - phi) * nx
-                        py += (r_hr - phi) * ny
-                        pz += (r_hr - phi) * nz
-                        # bucket point velocity: v_b + omega_y x (p - origin), pitch turns about +y by -omega
-                        rx = px - b_trans[0]
-                        rz = pz - b_trans[2]
-                        bvx = b_vel[0] - b_omega * rz
-                        bvy = b_vel[1]
-                        bvz = b_vel[2] + b_omega * rx
-                        rn = (vx - bvx) * nx + (vy - bvy) * ny + (vz - bvz) * nz
-                        if rn < 0.0:
-                            vx -= rn * nx
-                            vy -= rn * ny
-                            vz -= rn * nz
-                if obstacles.shape[0] > 0:
-                    phi, nx, ny, nz = boxes_sdf(px, py, pz, obstacles, r_hr)
-                    if phi < r_hr:
-                        px += (r_hr - phi) * nx
-                        py += (r_hr - phi) * ny
-                        pz += (r_hr - phi) * nz
-                        rn = vx * nx + vy * ny + vz * nz
-                        if rn < 0.0:
-                            vx -= rn * nx
-                            vy -= rn * ny
-                            vz -= rn * nz
-                px, vx = _inside_interval(px, vx, lo[0] + r_hr, hi[0] - r_hr)
-                py, vy = _inside_interval(py, vy, lo[1] + r_hr, hi[1] - r_hr)
-                pz, vz = _inside_interval(pz, vz, lo[2] + r_hr, math.inf)  # no ceiling
-                if vx * vx + vy * vy + vz * vz < rest_speed * rest_speed:
-                    vx = 0.0  # a residual creep (e.g. a grain on the floor) comes to rest
-                    vy = 0.0
-                    vz = 0.0
-                # a fixed point: the same inputs would give this result again
-                still[i] = (alpha < 1.0 and vx == 0.0 and vy == 0.0 and vz == 0.0
-                            and px == xh[i, 0] and py == xh[i, 1] and pz == xh[i, 2])  # fmt: skip
-                xh[i, 0] = px
-                xh[i, 1] = py
-                xh[i, 2] = pz
-                vh[i, 0] = vx
-                vh[i, 1] = vy
-                vh[i, 2] = vz
-                alpha_out[i] = alpha
+                px, py, pz = _tether(px, py, pz, best_j, best_gap, lx, ly, lz, lr_r, tether)
+                px, py, pz, vx, vy, vz = _off_bucket(px, py, pz, vx, vy, vz, has_bucket, bucket_boxes, b_rot, b_trans,
+                                                     b_vel, b_omega, r_hr)  # fmt: skip
+                px, py, pz, vx, vy, vz = _off_boxes(px, py, pz, vx, vy, vz, obstacles, r_hr)
+                px, py, pz, vx, vy, vz = _in_container(px, py, pz, vx, vy, vz, lo, hi, r_hr)
+                vx, vy, vz = _settle(vx, vy, vz, rest_speed)
+                _store(xh, vh, alpha_out, still, i, alpha, px, py, pz, vx, vy, vz)
+
+
+@njit(inline="always")
+def _field_sums(px, py, pz, cx, cy, cz, cvx, cvy, cvz, cinv, nc):
+    """Weight sums of the LR field at (px, py, pz) over the first ``nc`` candidates of a cell.
+
+    The candidates are positions ``cx``, ``cy``, ``cz`` [m], velocities ``cvx``, ``cvy``, ``cvz``
+    [m/s] and 1 / r^2 ``cinv``. With u = d^2 / r_j^2 and support h_j = FIELD_SUPPORT r_j,
+    w_j = max(0, 1 - d^2 / h_j^2)^3. Returns sum w, max w, sum w v (x, y, z) and min u. Inlined
+    into :func:`advect`, whose fastmath flags let this loop vectorize.
+    """
+    wsum = 0.0
+    wmax = 0.0
+    sx = 0.0
+    sy = 0.0
+    sz = 0.0
+    best_u = 1e30
+    for q in range(nc):
+        dx = px - cx[q]
+        dy = py - cy[q]
+        dz = pz - cz[q]
+        u = (dx * dx + dy * dy + dz * dz) * cinv[q]
+        t = max(1.0 - u * _INV_SUPPORT2, 0.0)
+        w = t * t * t
+        wsum += w
+        wmax = max(wmax, w)
+        sx += w * cvx[q]
+        sy += w * cvy[q]
+        sz += w * cvz[q]
+        best_u = min(best_u, u)
+    return wsum, wmax, sx, sy, sz, best_u
+
+
+@njit(inline="always")
+def _nearest_sphere(px, py, pz, best_u, cx, cy, cz, cinv, cidx, nc, lr_r, r_max, tether):
+    """Sorted index of the LR sphere nearest in units of its radius (-1: not looked up), and the gap [m].
+
+    ``best_u`` is the least d^2 / r_j^2 over the candidates (:func:`_field_sums`); the gap is
+    negative inside an LR sphere and 1e30 beyond every support. The sphere is looked up, by a
+    second pass, only when the gap may exceed ``tether`` [m] (rarely); the pass must compute u
+    exactly as :func:`_field_sums` does (the same expression, inlined under the same flags).
+    """
+    best_j = -1
+    best_gap = -1.0 if best_u < 1.0 else 1e30
+    if 1.0 <= best_u < FIELD_SUPPORT2 and (math.sqrt(best_u) - 1.0) * r_max > tether:
+        for q in range(nc):
+            dx = px - cx[q]
+            dy = py - cy[q]
+            dz = pz - cz[q]
+            if (dx * dx + dy * dy + dz * dz) * cinv[q] == best_u:
+                best_j = cidx[q]
+        if best_j >= 0:
+            best_gap = (math.sqrt(best_u) - 1.0) * lr_r[best_j]
+    return best_j, best_gap
+
+
+@njit(inline="always")
+def _blend(vh, lost, i, wsum, wmax, sx, sy, sz, best_gap, c2, dt, gravity):
+    """Blend factor alpha and new velocity [m/s] of grain ``i``; updates its ``lost`` time [s].
+
+    v <- (1 - alpha) v_bar + alpha (v + dt g), v_bar = sum w v_j / sum w (the sums of
+    :func:`_field_sums`). alpha = 0 inside an LR sphere (``best_gap`` < 0); outside all of them
+    alpha = 1 - w_max if w_max <= C1 or w_max / sum w >= c2, else 0, so that grains inside the
+    sand volume never sink through it at rest; alpha = 1 (ballistic) without an LR neighbour,
+    whose time accumulates in ``lost`` (others reset it).
+    """
+    if wsum > 0.0:
+        # inside an LR sphere the grain is carried by the field; outside all of them it
+        # blends in ballistic motion when far (w_max <= c1) or when one LR particle dominates
+        if best_gap < 0.0:
+            alpha = 0.0
+        else:
+            alpha = 1.0 - wmax if (wmax <= C1 or wmax / wsum >= c2) else 0.0
+        inv = 1.0 / wsum
+        vx = (1.0 - alpha) * sx * inv + alpha * (vh[i, 0] + dt * gravity[0])
+        vy = (1.0 - alpha) * sy * inv + alpha * (vh[i, 1] + dt * gravity[1])
+        vz = (1.0 - alpha) * sz * inv + alpha * (vh[i, 2] + dt * gravity[2])
+        lost[i] = 0.0
+    else:
+        alpha = 1.0
+        vx = vh[i, 0] + dt * gravity[0]
+        vy = vh[i, 1] + dt * gravity[1]
+        vz = vh[i, 2] + dt * gravity[2]
+        lost[i] += dt
+    return alpha, vx, vy, vz
+
+
+@njit(inline="always")
+def _tether(px, py, pz, best_j, best_gap, lx, ly, lz, lr_r, tether):
+    """Pull (px, py, pz) back to ``tether`` [m] outside LR sphere ``best_j`` when the gap exceeds it.
+
+    ``lx``, ``ly``, ``lz`` and ``lr_r`` are the sorted LR positions and radii; the velocity is
+    left unchanged. ``best_j`` is only looked up when this may apply (:func:`_nearest_sphere`).
+    """
+    if best_j >= 0 and best_gap > tether:
+        dx = px - lx[best_j]
+        dy = py - ly[best_j]
+        dz = pz - lz[best_j]
+        d = math.sqrt(dx * dx + dy * dy + dz * dz)
+        if d > 0.0:
+            s = (lr_r[best_j] + tether) / d
+            px = lx[best_j] + dx * s
+            py = ly[best_j] + dy * s
+            pz = lz[best_j] + dz * s
+    return px, py, pz
+
+
+@njit(inline="always")
+def _off_bucket(px, py, pz, vx, vy, vz, has_bucket, bucket_boxes, b_rot, b_trans, b_vel, b_omega, r_hr):
+    """Project a grain of radius ``r_hr`` [m] out of the bucket plates; returns position and velocity.
+
+    ``bucket_boxes`` are posed by ``b_rot``, ``b_trans``; the velocity component into a plate
+    is removed relative to the plate's velocity (origin velocity ``b_vel``, pitch rate
+    ``b_omega``). Repeated three times: a grain in a corner touches two plates.
+    """
+    for _ in range(3 if has_bucket else 0):
+        phi, nx, ny, nz = rigid_sdf(px, py, pz, bucket_boxes, b_rot, b_trans, r_hr)
+        if phi < r_hr:
+            px += (r_hr - phi) * nx
+            py += (r_hr - phi) * ny
+            pz += (r_hr - phi) * nz
+            # bucket point velocity: v_b + omega_y x (p - origin), pitch turns about +y by -omega
+            rx = px - b_trans[0]
+            rz = pz - b_trans[2]
+            bvx = b_vel[0] - b_omega * rz
+            bvy = b_vel[1]
+            bvz = b_vel[2] + b_omega * rx
+            rn = (vx - bvx) * nx + (vy - bvy) * ny + (vz - bvz) * nz
+            if rn < 0.0:
+                vx -= rn * nx
+                vy -= rn * ny
+                vz -= rn * nz
+    return px, py, pz, vx, vy, vz
+
+
+@njit(inline="always")
+def _off_boxes(px, py, pz, vx, vy, vz, obstacles, r_hr):
+    """Project a grain of radius ``r_hr`` [m] out of the static ``obstacles``, dropping the velocity into them."""
+    if obstacles.shape[0] > 0:
+        phi, nx, ny, nz = boxes_sdf(px, py, pz, obstacles, r_hr)
+        if phi < r_hr:
+            px += (r_hr - phi) * nx
+            py += (r_hr - phi) * ny
+            pz += (r_hr - phi) * nz
+            rn = vx * nx + vy * ny + vz * nz
+            if rn < 0.0:
+                vx -= rn * nx
+                vy -= rn * ny
+                vz -= rn * nz
+    return px, py, pz, vx, vy, vz
+
+
+@njit(inline="always")
+def _in_container(px, py, pz, vx, vy, vz, lo, hi, r_hr):
+    """Clamp a grain of radius ``r_hr`` [m] into the container [lo, hi] (no ceiling), dropping the velocity out.
+
+    Applied after the other colliders, so the container wins.
+    """
+    px, vx = _inside_interval(px, vx, lo[0] + r_hr, hi[0] - r_hr)
+    py, vy = _inside_interval(py, vy, lo[1] + r_hr, hi[1] - r_hr)
+    pz, vz = _inside_interval(pz, vz, lo[2] + r_hr, math.inf)
+    return px, py, pz, vx, vy, vz
+
+
+@njit(inline="always")
+def _settle(vx, vy, vz, rest_speed):
+    """The velocity [m/s], zero below ``rest_speed``.
+
+    Without the stop a grain resting outside the LR spheres (e.g. on the floor) keeps a
+    geometrically decaying creep and is never still.
+    """
+    if vx * vx + vy * vy + vz * vz < rest_speed * rest_speed:
+        vx = 0.0
+        vy = 0.0
+        vz = 0.0
+    return vx, vy, vz
+
+
+@njit(inline="always")
+def _store(xh, vh, alpha_out, still, i, alpha, px, py, pz, vx, vy, vz):
+    """Store grain ``i``'s new position [m], velocity [m/s] and blend factor; note whether it is ``still``.
+
+    Still means a fixed point: the same inputs would give this result again.
+    """
+    still[i] = (alpha < 1.0 and vx == 0.0 and vy == 0.0 and vz == 0.0
+                and px == xh[i, 0] and py == xh[i, 1] and pz == xh[i, 2])  # fmt: skip
+    xh[i, 0] = px
+    xh[i, 1] = py
+    xh[i, 2] = pz
+    vh[i, 0] = vx
+    vh[i, 1] = vy
+    vh[i, 2] = vz
+    alpha_out[i] = alpha
 
 
 @pnjit()
-def gather_sorted(order, n, x, v, r, xs, vs, rs, inv_r2s):
-    """Copy LR positions, velocities (into (3, >= n) arrays) and radii into grid order; also 1 / r^2."""
+def gather_sorted(order, n, x, v, r, field):
+    """Copy the first ``n`` LR positions, velocities and radii (rows ``order``) into ``field``; also 1 / r^2.
+
+    ``x``, ``v`` (>= n, 3) and ``r`` (>= n,) are in storage order; ``field`` receives them in
+    sorted order, positions and velocities transposed to (3, >= n).
+    """
+    xs = field.x
+    vs = field.v
+    rs = field.r
+    inv_r2s = field.inv_r2
     for p in prange(n):
         q = order[p]
         for a in range(3):
@@ -384,26 +574,30 @@ def gather_sorted(order, n, x, v, r, xs, vs, rs, inv_r2s):
 
 
 @njit()
-def mark_active_cells(x, x_frame, radius, r_frame, n, v, flags, moved, support, origin, inv_h, dims, force, active):
+def mark_active_cells(lr, n, moved, grid, force, active):
     """Flag every grid cell where the LR velocity field may have changed since the last update.
 
     The field near LR particle j changed only if j moved (``flags & moved``) or moves (v != 0).
-    Its support this frame is the ball of radius ``support`` * r_j around x_j, and at the last
-    update it was the ball of radius ``support`` * r_frame_j around x_frame_j (which also holds
+    With S = FIELD_SUPPORT, its support this frame is the ball of radius S r_j around x_j, and
+    at the last update it was the ball of radius S r_frame_j around x_frame_j (which also holds
     the balls of particles merged into j or split from it; see ``ParticleState.r_frame``).
-    Both lie in the ball of radius R = max(support r_j, support r_frame_j + |x_j - x_frame_j|)
+    Both lie in the ball of radius R = max(S r_j, S r_frame_j + |x_j - x_frame_j|)
     around x_j; every cell whose box (unbounded on the grid's border sides, where points are
     clamped in) meets that ball is flagged. When more than 1 / ``MARK_ALL_SHARE`` of the LR
     particles move, every cell is flagged (cheaper). Serial and ordered. Returns True if every
     cell was flagged.
 
     Args:
-        x, x_frame: LR positions now and at the start of the frame [m], (>= n, 3).
-        radius, r_frame: LR radii now and at the start of the frame [m], (>= n,).
-        n: LR count. v: LR velocities [m/s], (>= n, 3). flags, moved: LR flags and the moved bit.
-        support: support radius in LR radii (3). origin, inv_h, dims: the grid.
-        force: flag every cell. active: output (>= n_cells,) uint8, 1 where grains need an update.
+        lr: the LR particles now and at the frame start.
+        n: LR count.
+        moved: the flag bit of a particle that moved this frame.
+        grid: the grid (origin, inv_h and dims are used).
+        force: flag every cell.
+        active: output (>= n_cells,) uint8, 1 where grains need an update.
     """
+    v = lr.v
+    flags = lr.flags
+    dims = grid.dims
     n_cells = dims[0] * dims[1] * dims[2]
     fill = np.uint8(1) if force else np.uint8(0)
     for c in range(n_cells):
@@ -418,29 +612,38 @@ def mark_active_cells(x, x_frame, radius, r_frame, n, v, flags, moved, support, 
         for c in range(n_cells):
             active[c] = 1
         return True
-    h = 1.0 / inv_h
     for q in range(n):
-        if not (flags[q] & moved or v[q, 0] != 0.0 or v[q, 1] != 0.0 or v[q, 2] != 0.0):
-            continue
-        dx = x[q, 0] - x_frame[q, 0]
-        dy = x[q, 1] - x_frame[q, 1]
-        dz = x[q, 2] - x_frame[q, 2]
-        reach = max(support * radius[q], support * r_frame[q] + math.sqrt(dx * dx + dy * dy + dz * dz))
-        reach = reach * (1.0 + 1e-9) + 1e-12  # never cut a cell the ball touches by rounding
-        a0, a1 = _cell_span(x[q, 0], reach, origin[0], inv_h, dims[0])
-        b0, b1 = _cell_span(x[q, 1], reach, origin[1], inv_h, dims[1])
-        k0, k1 = _cell_span(x[q, 2], reach, origin[2], inv_h, dims[2])
-        r2 = reach * reach
-        for a in range(a0, a1 + 1):
-            ex = _gap_to_cell(x[q, 0], origin[0], h, a, dims[0])
-            for b in range(b0, b1 + 1):
-                ey = _gap_to_cell(x[q, 1], origin[1], h, b, dims[1])
-                base = (a * dims[1] + b) * dims[2]
-                for k in range(k0, k1 + 1):
-                    ez = _gap_to_cell(x[q, 2], origin[2], h, k, dims[2])
-                    if ex * ex + ey * ey + ez * ez <= r2:
-                        active[base + k] = 1
+        if flags[q] & moved or v[q, 0] != 0.0 or v[q, 1] != 0.0 or v[q, 2] != 0.0:
+            _mark_ball(lr, q, grid, active)
     return False
+
+
+@njit()
+def _mark_ball(lr, q, grid, active):
+    """Flag the cells that meet the ball holding LR particle q's support now and at the frame start."""
+    x = lr.x
+    origin = grid.origin
+    inv_h = grid.inv_h
+    dims = grid.dims
+    h = 1.0 / inv_h
+    dx = x[q, 0] - lr.x_frame[q, 0]
+    dy = x[q, 1] - lr.x_frame[q, 1]
+    dz = x[q, 2] - lr.x_frame[q, 2]
+    reach = max(FIELD_SUPPORT * lr.radius[q], FIELD_SUPPORT * lr.r_frame[q] + math.sqrt(dx * dx + dy * dy + dz * dz))
+    reach = reach * (1.0 + 1e-9) + 1e-12  # never cut a cell the ball touches by rounding
+    a0, a1 = _cell_span(x[q, 0], reach, origin[0], inv_h, dims[0])
+    b0, b1 = _cell_span(x[q, 1], reach, origin[1], inv_h, dims[1])
+    k0, k1 = _cell_span(x[q, 2], reach, origin[2], inv_h, dims[2])
+    r2 = reach * reach
+    for a in range(a0, a1 + 1):
+        ex = _gap_to_cell(x[q, 0], origin[0], h, a, dims[0])
+        for b in range(b0, b1 + 1):
+            ey = _gap_to_cell(x[q, 1], origin[1], h, b, dims[1])
+            base = (a * dims[1] + b) * dims[2]
+            for k in range(k0, k1 + 1):
+                ez = _gap_to_cell(x[q, 2], origin[2], h, k, dims[2])
+                if ex * ex + ey * ey + ez * ez <= r2:
+                    active[base + k] = 1
 
 
 @njit(inline="always")
@@ -470,11 +673,13 @@ def _gap_to_cell(p, origin, h, c, dim):
 
 
 @pnjit()
-def permute_grains(order, m, xh, vh, lost, alpha, still, tmp3, tmp1):
-    """Reorder the first ``m`` grains so that row p takes row ``order[p]`` (all five grain arrays).
+def permute_grains(order, m, grains, tmp3, tmp1):
+    """Reorder the first ``m`` grains so that row p takes row ``order[p]`` (every array of ``grains``).
 
     ``tmp3`` (>= m, 3) and ``tmp1`` (>= m,) float64 are scratch.
     """
+    xh = grains.x  # written in prange loops: taken out of the group (see the module docstring)
+    vh = grains.v
     for arr in (xh, vh):
         for p in prange(m):
             for a in range(3):
@@ -482,11 +687,14 @@ def permute_grains(order, m, xh, vh, lost, alpha, still, tmp3, tmp1):
         for p in prange(m):
             for a in range(3):
                 arr[p, a] = tmp3[p, a]
+    lost = grains.lost
+    alpha = grains.alpha
     for arr1 in (lost, alpha):
         for p in prange(m):
             tmp1[p] = arr1[order[p]]
         for p in prange(m):
             arr1[p] = tmp1[p]
+    still = grains.still
     for p in prange(m):
         tmp1[p] = still[order[p]]
     for p in prange(m):
@@ -494,13 +702,17 @@ def permute_grains(order, m, xh, vh, lost, alpha, still, tmp3, tmp1):
 
 
 @njit()
-def reseed_lost(xh, vh, lost, m, max_lost, lr_x, lr_v, lr_r, n_lr, picks, offsets):
-    """Move HR particles lost for longer than ``max_lost`` [s] into LR spheres; returns the count.
+def reseed_lost(grains, m, max_lost, lr_x, lr_v, lr_r, n_lr, picks, offsets):
+    """Move grains lost for longer than ``max_lost`` [s] into LR spheres; returns the count.
 
+    ``lr_x``, ``lr_v`` (>= n_lr, 3) and ``lr_r`` (>= n_lr,) are the LR particles [m, m/s].
     ``picks`` (m,) are uniform random numbers in [0, 1) choosing the host LR particle and
     ``offsets`` (m, 3) random points in the unit ball (both drawn by the caller's generator).
-    The re-seeded particle takes the host's velocity. Serial and ordered: deterministic.
+    The re-seeded grain takes the host's velocity. Serial and ordered: deterministic.
     """
+    xh = grains.x
+    vh = grains.v
+    lost = grains.lost
     moved = 0
     if n_lr == 0:
         return 0
@@ -710,7 +922,7 @@ def sphere_cap_heights(x, r, n, area, out):
 
 
 @pnjit()
-def place_in_merged(xh, m, still, balls, origin, inv_h, dims, start, order):
+def place_in_merged(xh, m, still, balls, grid):
     """Carry the grains of merged pairs into the merged spheres, each old sphere by a similarity.
 
     ``balls`` (2k, 8) lists, for each old sphere of a pass's k merges, its centre and radius
@@ -720,9 +932,15 @@ def place_in_merged(xh, m, still, balls, origin, inv_h, dims, start, order):
     fill the merged sphere at the density they had, where left in place a third of them would
     lie outside it and sink onto the spheres below. Moved grains are marked not ``still``.
 
-    ``origin``, ``inv_h``, ``dims``, ``start``, ``order``: a grid sorted on the old centres, with
-    cells at least as large as the largest old radius. Each grain writes only its own row.
+    ``xh`` (>= m, 3) and ``still`` (>= m,) are the grains' positions [m] and still flags;
+    ``grid`` is sorted on the old centres, with cells at least as large as the largest old
+    radius. Each grain writes only its own row.
     """
+    origin = grid.origin
+    inv_h = grid.inv_h
+    dims = grid.dims
+    start = grid.start
+    order = grid.order
     h = 1.0 / inv_h
     for g in prange(m):
         px = xh[g, 0]

@@ -182,12 +182,14 @@ def _local_maxima(height, mask):
 
 def test_field_change_marking_covers_old_and_new_support_and_nothing_far():
     """A moved LR particle flags every cell its support reached at the frame start or reaches now."""
-    from sim.kernels.upsample import mark_active_cells
-    from sim.state import FLAG_MOVED
+    from sim.kernels.groups import Grid
+    from sim.kernels.upsample import LRChange, mark_active_cells
+    from sim.state import FIELD_SUPPORT, FLAG_MOVED
 
-    origin = np.zeros(3)
     h = 0.05
     dims = np.array([20, 20, 20], dtype=np.int64)
+    none = np.zeros(0, dtype=np.int64)  # the marking reads no sort
+    grid = Grid(origin=np.zeros(3), inv_h=1 / h, dims=dims, start=none, order=none)
     # particle 0 moved 5 cm this frame; nine others rest in a corner
     x = np.vstack([[0.5, 0.5, 0.5], 0.1 + 0.05 * np.arange(9)[:, None] * np.array([1.0, 0.0, 0.0])])
     x[1:, 1:] = 0.1
@@ -197,11 +199,11 @@ def test_field_change_marking_covers_old_and_new_support_and_nothing_far():
     flags = np.zeros(10, dtype=np.int32)
     flags[0] = FLAG_MOVED
     active = np.zeros(dims.prod(), dtype=np.uint8)
-    everything = mark_active_cells(x, x_frame, radius, radius.copy(), 10, np.zeros((10, 3)), flags, FLAG_MOVED, 3.0,
-                                   origin, 1 / h, dims, False, active)  # fmt: skip
+    lr = LRChange(x=x, x_frame=x_frame, radius=radius, r_frame=radius.copy(), v=np.zeros((10, 3)), flags=flags)
+    everything = mark_active_cells(lr, 10, FLAG_MOVED, grid, False, active)
     assert not everything
     centres = (np.stack(np.meshgrid(*[np.arange(20)] * 3, indexing="ij"), -1).reshape(-1, 3) + 0.5) * h
-    support = 3 * radius[0]
+    support = FIELD_SUPPORT * radius[0]
     for p in (x[0], x_frame[0]):  # every cell whose centre lies in either support ball is flagged
         inside = np.linalg.norm(centres - p, axis=1) < support
         assert np.all(active[inside] == 1)
