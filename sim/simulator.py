@@ -18,7 +18,7 @@ from sim.kernels.upsample import sphere_cap_heights
 from sim.params import SimParams
 from sim.solver import Solver
 from sim.state import FLAG_MOVED, FLAG_SETTLE, LRView, ParticleState
-from sim.upsample import HRParticles, _check_map_args
+from sim.upsample import HRParticles, map_area
 
 #: Phase names of :attr:`Simulator.timings_ms`: the paper's Table 1 (LR update, HR update,
 #: neighbour search, total) and the adaptivity pass, which is part of the LR update (0 in fixed mode).
@@ -78,11 +78,9 @@ class Simulator:
         if self.obstacles.ndim != 2 or self.obstacles.shape[1] != 6 or np.any(self.obstacles[:, 3:] <= 0):
             raise ValueError("obstacles must be (B, 6) rows of centre and positive half extents [m]")
         self.bucket = bucket
-        self._bucket_boxes = bucket.boxes if bucket is not None else np.zeros((0, 6))
-        self._eye = np.eye(3)
-        self._zero3 = np.zeros(3)
+        self._still = BucketPose(np.eye(3), np.zeros(3))  # the pose without a bucket
         self.colliders = Colliders(self.domain_lo, self.domain_hi, self.obstacles, bucket is not None,
-                                   self._bucket_boxes)  # fmt: skip
+                                   bucket.boxes if bucket is not None else np.zeros((0, 6)))  # fmt: skip
         self.max_radius = float(max_radius) if max_radius is not None else params.radius
         if self.max_radius < params.radius:
             raise ValueError(f"max_radius {self.max_radius} is below params.radius {params.radius}")
@@ -183,7 +181,7 @@ class Simulator:
     def bucket_pose(self) -> BucketPose:
         """The bucket's current body-to-world pose (the identity without a bucket)."""
         b = self.bucket
-        return BucketPose(self._eye, self._zero3) if b is None else BucketPose(b.rotation, b.position)
+        return self._still if b is None else BucketPose(b.rotation, b.position)
 
     def invalidate_neighbors(self) -> None:
         """Force a neighbour-list rebuild at the next substep (after particles were changed)."""
@@ -305,10 +303,9 @@ class Simulator:
         height. A cheap LR-only height field, used for the angle-of-repose fit and as the
         reference for the HR heightmap.
         """
-        x0, y0, x1, y1, nx, ny = _check_map_args(bounds, shape)
-        out = np.empty((nx, ny))
-        sphere_cap_heights(self.state.x, self.state.radius, self.state.n, x0, y0, x1, y1, nx, ny,
-                           self.domain_lo[2], out)  # fmt: skip
+        area = map_area(bounds, shape, self.domain_lo[2])
+        out = np.empty((area.nx, area.ny))
+        sphere_cap_heights(self.state.x, self.state.radius, self.state.n, area, out)
         return out
 
     def heightmap(self, bounds, shape) -> np.ndarray:
