@@ -2,8 +2,6 @@
 
 import math
 
-from numba import prange
-
 from sim._jit import njit
 
 
@@ -84,14 +82,6 @@ def rigid_sdf(px, py, pz, boxes, rot, trans, reach):
     wy = rot[1, 0] * nx + rot[1, 1] * ny + rot[1, 2] * nz
     wz = rot[2, 0] * nx + rot[2, 1] * ny + rot[2, 2] * nz
     return phi, wx, wy, wz
-
-
-@njit(parallel=True)
-def rigid_sdf_points(x, n, boxes, rot, trans, out):
-    """Signed distance [m] of the first ``n`` points ``x`` (>= n, 3) to a posed box union -> ``out``."""
-    for i in prange(n):
-        phi, _, _, _ = rigid_sdf(x[i, 0], x[i, 1], x[i, 2], boxes, rot, trans, math.inf)
-        out[i] = phi
 
 
 @njit()
