@@ -86,8 +86,9 @@ class ExcavationConfig:
 
     # --- runtime ---------------------------------------------------------------------------------
     report_timings: bool = False
-    """Put the wall time of the last frame per phase [ms] in ``info["timings_ms"]``. Off by default:
-    the times are measurements, so with it on ``info`` is no longer a function of seed and actions."""
+    """Put the wall time of each step per phase [ms] in the step's ``info["timings_ms"]`` (keys:
+    :data:`gran_env.excavation_env.STEP_PHASES`). Off by default: the times are measurements, so
+    with it on ``info`` is no longer a function of seed and actions."""
     num_threads: int = bounded_int(0, 0, 256)
     """Numba threads (0 keeps the current setting); one per worker in vector envs. Applied at every
     ``reset`` and ``step`` in the thread that calls them (numba's count is per thread), never at

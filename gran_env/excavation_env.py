@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import time
 from collections.abc import Mapping
 from types import MappingProxyType
 from typing import Any
@@ -22,6 +23,11 @@ from sim import rng_state
 
 #: Length of the bucket observation vector.
 BUCKET_OBS = 11
+
+#: The keys of ``info["timings_ms"]`` (with ``report_timings``): the simulator's phases
+#: (:data:`sim.PHASES`, summed over the step's frames), ``task`` (measuring the masses and the
+#: reward), ``observation`` (heightmap and bucket vector) and ``step`` (the whole call) [ms].
+STEP_PHASES = (*sim.PHASES, "task", "observation", "step")
 
 #: The option keys :meth:`ExcavationEnv.reset` accepts (none: every reset draws a new site from the seed).
 RESET_OPTIONS: tuple[str, ...] = ()
@@ -135,6 +141,14 @@ class ExcavationEnv(gym.Env, EzPickle):
         r_max = sim.SimParams(adaptive=cfg.adaptive).max_radius
         self.workspace = Workspace(self.layout, clearance=2.0 * r_max + 0.005)
         self._start_x = self.workspace.clearance + self.layout.bucket[3] + 0.02
+        _, bucket_width, _, thickness = self.layout.bucket
+        room = bucket_width + 2.0 * (thickness + self.workspace.clearance)
+        if room > self.layout.width:
+            raise ValueError(
+                f"scale = {cfg.scale} with adaptive = {cfg.adaptive}: the bucket ({bucket_width + 2 * thickness:.3f} m "
+                f"wide) and its clearance ({self.workspace.clearance:.3f} m each side) need {room:.3f} m but the bin "
+                f"is {self.layout.width:.3f} m wide; use a larger scale"
+            )
         self._n_lr = round(sim.scenes.FULL_COUNTS["excavator"] * cfg.scale)
         n = cfg.heightmap_size
         self._map_shape = (n, n)
@@ -193,6 +207,7 @@ class ExcavationEnv(gym.Env, EzPickle):
         """Advance ``control_dt`` with the bucket moving as ``action`` says."""
         if self.sim is None:
             raise RuntimeError("call reset() before step()")
+        clock = _StepClock(self.config.report_timings)
         self._apply_num_threads()
         a = np.asarray(action, dtype=np.float64)
         if a.shape != self.action_space.shape:
@@ -217,6 +232,7 @@ class ExcavationEnv(gym.Env, EzPickle):
                 v, r = self.workspace.limit(b.position, b.pitch, vel, rate, cfg.frame_dt)
                 b.set_velocity(v, r)
                 self.sim.step(1)
+                clock.add_frame(self.sim.timings_ms)
             b.set_velocity(np.zeros(3), 0.0)
         except sim.SimulationError:
             diverged = True
@@ -228,11 +244,16 @@ class ExcavationEnv(gym.Env, EzPickle):
             info = self._get_info(terms)
             info["diverged"] = True
             return obs, 0.0, True, False, info
+        clock.lap(None)
         self._measured = self.task.measure(self.sim)
         reward, terms = self.task.reward(before, self._measured, a)
         terminated = self.task.success(self._measured)
+        clock.lap("task")
         obs = self._get_obs()
+        clock.lap("observation")
         info = self._get_info(terms)
+        if self.config.report_timings:
+            info["timings_ms"] = clock.finish()
         if self.render_mode == "human":
             self.render()
         return obs, float(reward), bool(terminated), False, info
@@ -421,8 +442,6 @@ class ExcavationEnv(gym.Env, EzPickle):
             reward_terms=dict(terms),
             diverged=self._diverged,
         )
-        if self.config.report_timings:
-            info["timings_ms"] = dict(st["timings_ms"])
         return info
 
     def _show(self, frame: np.ndarray) -> None:
@@ -466,3 +485,33 @@ class FollowTimeLimit(gym.Wrapper, gym.utils.RecordConstructorArgs):
         limit = env.spec.max_episode_steps if env.spec is not None else None
         if limit is not None:
             base.set_episode_steps(limit)
+
+
+class _StepClock:
+    """Wall time of one env step per phase (:data:`STEP_PHASES`) [ms]; does nothing when off."""
+
+    def __init__(self, on: bool) -> None:
+        self.on = on
+        if on:
+            self.ms = dict.fromkeys(STEP_PHASES, 0.0)
+            self.start = self.last = time.perf_counter()
+
+    def add_frame(self, frame_ms: Mapping[str, float]) -> None:
+        """Add the phase times of a simulator frame (``Simulator.timings_ms``)."""
+        if self.on:
+            for name in sim.PHASES:
+                self.ms[name] += frame_ms[name]
+
+    def lap(self, name: str | None) -> None:
+        """Charge the time since the last lap to phase ``name`` (``None``: to no phase)."""
+        if self.on:
+            now = time.perf_counter()
+            if name is not None:
+                self.ms[name] += (now - self.last) * 1e3
+            self.last = now
+
+    def finish(self) -> dict[str, float]:
+        """The phase times of the step, ``step`` being the whole call so far."""
+        self.ms["step"] = (time.perf_counter() - self.start) * 1e3
+        return dict(self.ms)
+

@@ -22,7 +22,13 @@ EXAMPLES = {
 }
 
 
-@pytest.mark.parametrize("name", sorted(EXAMPLES))
+#: examples whose tiny run still takes a minute (training): the slow tier
+SLOW_EXAMPLES = {"train_ppo.py"}
+
+
+@pytest.mark.parametrize(
+    "name", [pytest.param(n, marks=pytest.mark.slow) if n in SLOW_EXAMPLES else n for n in sorted(EXAMPLES)]
+)
 def test_example_runs(name, tmp_path, monkeypatch, capsys):
     args = list(EXAMPLES[name])
     if name == "record_video.py":

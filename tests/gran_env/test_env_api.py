@@ -60,6 +60,7 @@ def test_spaces_and_observation_contract(make_env):
     assert obs2["heightmap"].shape == (1600,) and obs2["heightmap"].dtype == np.float32
 
 
+@pytest.mark.slow
 def test_same_seed_gives_bit_identical_rollouts(make_env):
     runs = []
     for _ in range(2):
@@ -151,6 +152,9 @@ def test_config_validation_names_the_problem():
         ExcavationConfig(action_mode="flying")
     with pytest.raises(ValueError, match="preset"):
         gym.make("GranEnv/Excavate-v0", preset="huge")
+    # merged particles are large, so the adaptive bucket keeps more clearance: a small bin cannot hold it
+    with pytest.raises(ValueError, match=r"scale = 0.05 with adaptive = True: .* use a larger scale"):
+        gym.make("GranEnv/Excavate-v0", scale=0.05, adaptive=True)
 
 
 def test_config_accepts_numpy_scalars_and_names_wrong_types():
@@ -168,6 +172,7 @@ def test_config_accepts_numpy_scalars_and_names_wrong_types():
         ExcavationConfig(adaptive="yes")
 
 
+@pytest.mark.slow
 def test_mass_bookkeeping_over_random_steps(make_env, plate_distance):
     env = make_env(max_episode_steps=2000)
     obs, info = env.reset(seed=1)
@@ -251,6 +256,7 @@ def test_num_threads_is_applied_at_reset_and_step_not_at_construction():
     assert res.stdout.strip().endswith("ok")
 
 
+@pytest.mark.slow
 def test_sb3_subproc_vec_env_and_ppo_smoke():
     from stable_baselines3 import PPO
     from stable_baselines3.common.env_util import make_vec_env
@@ -310,6 +316,7 @@ def test_human_mode_names_the_extra_when_pygame_is_missing(monkeypatch):
     env.close()
 
 
+@pytest.mark.slow
 def test_adaptive_env_keeps_its_contracts_and_merges(make_env, plate_distance):
     """``adaptive=True``: checker, seeded bit-identical rollouts, mass bookkeeping, no particle
     inside the bucket or the floor, fewer LR particles (under 60 % once the bed rests)."""
@@ -452,7 +459,9 @@ def test_info_is_deterministic_and_timings_are_opt_in(make_env):
     _, info = env.reset(seed=5)
     info = env.step(env.action_space.sample())[4]
     timings = info["timings_ms"]
-    assert type(timings) is dict and set(timings) == set(sim.PHASES)
-    assert timings["total"] > 0 and all(v >= 0 for v in timings.values())
+    assert type(timings) is dict and set(timings) == set(excavation_env.STEP_PHASES) > set(sim.PHASES)
+    assert timings["total"] > 0 and timings["observation"] > 0 and all(v >= 0 for v in timings.values())
+    # the frames' phases and the env's own work add up to no more than the whole step
+    assert timings["total"] + timings["task"] + timings["observation"] <= timings["step"]
     with pytest.raises(ValueError, match="report_timings"):
         ExcavationConfig(report_timings=1)

@@ -2,11 +2,13 @@
 
 import gymnasium as gym
 import numpy as np
+import pytest
 
 import gran_env  # noqa: F401
 from gran_env import scripted
 
 
+@pytest.mark.slow
 def test_scripted_policy_succeeds_for_seeds_0_to_9_and_random_does_not():
     env = gym.make("GranEnv/Excavate-v0")
     policy = scripted.ScriptedExcavator(env)

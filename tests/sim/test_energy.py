@@ -5,6 +5,7 @@ import pytest
 from sim.energy import run
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", ["piling", "compact_box", "excavator"])
 def test_no_adaptivity_pass_injects_kinetic_energy(name):
     """Over 4 s at 0.4 scale: every pass leaves the kinetic energy as it was, and after the next

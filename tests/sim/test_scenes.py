@@ -34,6 +34,7 @@ def test_same_seed_is_bit_identical_with_one_and_two_threads(name, threads):
     np.testing.assert_array_equal(runs[1], runs[2])
 
 
+@pytest.mark.slow
 def test_full_scale_pile_comes_to_rest_with_angle_of_repose_in_range():
     """Column collapse: mean KE per particle below that of a base particle at 1 cm/s within 5 s."""
     s = sim.scenes.build("piling")

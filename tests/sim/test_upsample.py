@@ -133,6 +133,7 @@ def test_skipping_resting_grains_changes_nothing(name, adaptive):
     np.testing.assert_array_equal(runs[0], runs[1])
 
 
+@pytest.mark.slow
 def test_settled_pile_heightmap_matches_the_lr_surface_and_grains_do_not_drift():
     """Piling (scale 0.2), 5 s: HR map within half a base radius RMS of the LR surface and finer, no drift."""
     s = sim.scenes.build("piling", scale=0.2)
