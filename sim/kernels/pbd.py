@@ -340,11 +340,12 @@ def solve_iterations(iterations, pos, ref, scratch, n, radius, inv_mass, contact
                 pos[i, a] = scratch[i, a]
 
 
-@njit(inline="always")
+@njit()
 def _project_point(i, p, ri, walls, col, pose, ball):
     """Hard push-out (no friction) of particle ``i`` at ``p`` from the bucket, obstacles and container.
 
-    ``ball`` is :func:`bucket_sphere` of the bucket at ``pose``.
+    ``ball`` is :func:`bucket_sphere` of the bucket at ``pose``. Compiled once and called, not
+    inlined: :func:`update_velocities` calls it twice, and each inlined copy costs compile time.
     """
     px, py, pz = p
     for _ in range(3):  # repeated while it moves: a particle in a corner touches two colliders

@@ -755,7 +755,7 @@ def heightmap(grains, m, r_hr, area, load, bufs, out):
     reach = int(r_hr * area.nx / (area.x1 - area.x0)) + 1, int(r_hr * area.ny / (area.y1 - area.y0)) + 1
     _window_min(out, reach[0], reach[1], scratch)
     for t in prange(chunks):
-        partial[t, :, :] = out
+        _copy_map(out, partial[t])
         _splat_higher(grains.x, t * m // chunks, (t + 1) * m // chunks, r_hr, area, keep, scratch, partial[t])
     _max_of_maps(partial, out)
     fill_holes(out, area.floor, scratch)
@@ -773,7 +773,7 @@ def _own_cell_tops(grains, i0, i1, r_hr, area, load, keep, part):
     nx, ny = part.shape
     ix = nx / (area.x1 - x0)
     iy = ny / (area.y1 - y0)
-    part[:, :] = area.floor
+    _fill_map(part, area.floor)
     for i in range(i0, i1):
         px = xh[i, 0]
         py = xh[i, 1]
@@ -842,9 +842,25 @@ def _window_min(h, ka, kb, out):
 
 
 @njit()
+def _copy_map(src, dst):
+    """``dst[a, b] = src[a, b]`` over the (nx, ny) cells of ``dst`` (a loop compiles faster than a slice copy)."""
+    for a in range(dst.shape[0]):
+        for b in range(dst.shape[1]):
+            dst[a, b] = src[a, b]
+
+
+@njit()
+def _fill_map(dst, value):
+    """Set every cell of ``dst`` (nx, ny) to ``value``."""
+    for a in range(dst.shape[0]):
+        for b in range(dst.shape[1]):
+            dst[a, b] = value
+
+
+@njit()
 def _max_of_maps(partial, out):
     """``out`` (nx, ny) = the cell-wise maximum of the maps ``partial`` (chunks, nx, ny)."""
-    out[:, :] = partial[0]
+    _copy_map(partial[0], out)
     for t in range(1, partial.shape[0]):
         for a in range(out.shape[0]):
             for b in range(out.shape[1]):
@@ -860,7 +876,7 @@ def fill_holes(h, floor, scratch):
     the material (fewer filled neighbours) stays sharp. ``scratch`` (nx, ny) float32.
     """
     nx, ny = h.shape
-    scratch[:, :] = h
+    _copy_map(h, scratch)
     for a in range(nx):
         for b in range(ny):
             if scratch[a, b] != floor:
