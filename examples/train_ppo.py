@@ -18,6 +18,15 @@ import pathlib
 
 import numpy as np
 
+ENV_ID = "GranEnv/Excavate-v0"
+
+#: PPO settings of a run (``--n-steps`` sets ``n_steps``); ``hyperparams/ppo.yml`` gives RL Zoo the same.
+PPO_HYPERPARAMS = {"n_steps": 256, "batch_size": 128, "n_epochs": 5, "learning_rate": 3e-4, "gamma": 0.99,
+                   "gae_lambda": 0.95, "ent_coef": 0.005, "clip_range": 0.2}  # fmt: skip
+
+#: The ``info`` entries of an episode's last step that the evaluation ``Monitor`` keeps.
+EPISODE_INFO = ("mass_dumped", "mass_spilled", "success")
+
 
 def env_kwargs(args: argparse.Namespace) -> dict:
     """The env keyword arguments of a run, the same for its training, periodic and final evaluation envs.
@@ -28,65 +37,106 @@ def env_kwargs(args: argparse.Namespace) -> dict:
     return {} if args.progress_weight is None else {"progress_weight": args.progress_weight}
 
 
-def evaluate(policy_fn, episodes: int, seed0: int = 1000, env_kwargs: dict | None = None) -> dict:
-    """Mean dumped and spilled mass, success rate, return and length of ``policy_fn(obs, env) -> action``.
+class RandomPolicy:
+    """Uniform random actions from ``env.action_space`` behind stable-baselines3's ``predict``.
 
-    Episodes are seeded ``seed0``, ``seed0 + 1``, ...; masses in kg.
+    Seeding that space seeds the policy.
+    """
+
+    def __init__(self, env) -> None:
+        self.action_space = env.action_space
+
+    def predict(self, observation, state=None, episode_start=None, deterministic=False):
+        """One sample per env of the batch (``len(episode_start)`` envs); ``deterministic`` is ignored."""
+        return np.stack([self.action_space.sample() for _ in episode_start]), state
+
+
+class ScriptedPolicy:
+    """``gran_env.scripted.ScriptedExcavator`` on ``env`` behind stable-baselines3's ``predict``.
+
+    For a vector env of that one env: the controller reads the env's state, not ``observation``,
+    and starts over where ``episode_start`` is set.
+    """
+
+    def __init__(self, env) -> None:
+        from gran_env.scripted import ScriptedExcavator
+
+        self.controller = ScriptedExcavator(env)
+
+    def predict(self, observation, state=None, episode_start=None, deterministic=True):
+        """The controller's next action as a batch of one."""
+        if episode_start is not None and episode_start[0]:
+            self.controller.reset()
+        return self.controller.act()[None], state
+
+
+def evaluate(make_policy, episodes: int, seed0: int = 1000, env_kwargs: dict | None = None,
+             deterministic: bool = True) -> dict:  # fmt: skip
+    """Mean dumped and spilled mass, success rate, return and length of a policy on seeded episodes.
+
+    ``make_policy(env)`` returns the policy (anything with stable-baselines3's ``predict``) for the
+    evaluation env, ``GranEnv/Excavate-v0`` made with ``env_kwargs`` inside
+    ``Monitor(info_keywords=EPISODE_INFO)`` and a ``DummyVecEnv``. Episode ``k`` is one
+    ``evaluate_policy`` run after ``VecEnv.seed(seed0 + k)``: its reset draws the episode from seed
+    ``seed0 + k``, and the action space is seeded with it too. The returns and lengths are the
+    Monitor's, the masses (kg) and success its episode record. ``deterministic`` goes to ``predict``.
     """
     import gymnasium as gym
+    from stable_baselines3.common.evaluation import evaluate_policy
+    from stable_baselines3.common.monitor import Monitor
+    from stable_baselines3.common.vec_env import DummyVecEnv
 
     import gran_env  # noqa: F401
 
-    env = gym.make("GranEnv/Excavate-v0", **(env_kwargs or {}))
-    dumped, spilled, success, returns, lengths = [], [], [], [], []
+    monitor = Monitor(gym.make(ENV_ID, **(env_kwargs or {})), info_keywords=EPISODE_INFO)
+    vec_env = DummyVecEnv([lambda: monitor])
+    policy = make_policy(monitor)
+    records = []
+
+    def keep_record(local_vars: dict, global_vars: dict) -> None:
+        if local_vars["done"]:
+            records.append(local_vars["info"]["episode"])
+
     for k in range(episodes):
-        obs, info = env.reset(seed=seed0 + k)
-        env.action_space.seed(seed0 + k)
-        total = 0.0
-        steps = 0
-        while True:
-            obs, r, term, trunc, info = env.step(policy_fn(obs, env))
-            total += r
-            steps += 1
-            if term or trunc:
-                break
-        dumped.append(info["mass_dumped"])
-        spilled.append(info["mass_spilled"])
-        success.append(info["success"])
-        returns.append(total)
-        lengths.append(steps)
-    env.close()
-    return {"episodes": episodes, "mean_dumped_kg": float(np.mean(dumped)), "mean_spilled_kg": float(np.mean(spilled)),
-            "success_rate": float(np.mean(success)), "mean_return": float(np.mean(returns)),
-            "mean_steps": float(np.mean(lengths))}  # fmt: skip
+        vec_env.seed(seed0 + k)
+        monitor.action_space.seed(seed0 + k)
+        evaluate_policy(policy, vec_env, n_eval_episodes=1, deterministic=deterministic, callback=keep_record)
+    vec_env.close()
+
+    def mean(values) -> float:
+        return float(np.mean(values))
+
+    return {"episodes": episodes, "mean_dumped_kg": mean([r["mass_dumped"] for r in records]),
+            "mean_spilled_kg": mean([r["mass_spilled"] for r in records]),
+            "success_rate": mean([r["success"] for r in records]), "mean_return": mean(monitor.get_episode_rewards()),
+            "mean_steps": mean(monitor.get_episode_lengths())}  # fmt: skip
 
 
-def learning_curve(monitor_dir: pathlib.Path, png: pathlib.Path) -> None:
-    """Plot episode return against environment steps from the Monitor logs."""
+def learning_curve(monitor_dir: pathlib.Path, png: pathlib.Path, window: int = 100) -> None:
+    """Plot episode return against environment steps from the Monitor logs in ``monitor_dir``.
+
+    stable-baselines3's ``results_plotter`` reads the logs (``load_results``, ``ts2xy``) and gives the
+    mean return of the last ``window`` episodes (``window_func``; all of them in a shorter run).
+    No PNG is written when no episode has ended.
+    """
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    from stable_baselines3.common.monitor import load_results
+    from stable_baselines3.common.results_plotter import X_TIMESTEPS, load_results, ts2xy, window_func
 
-    df = load_results(str(monitor_dir))
-    if df.empty:
+    logs = load_results(str(monitor_dir))
+    if logs.empty:
         return
-    df = df.sort_values("t")
-    steps = np.cumsum(df["l"].to_numpy())
-    ret = df["r"].to_numpy()
-    # mean return of the episodes ending in each of 24 equal spans of environment steps
-    edges = np.linspace(0, steps[-1], 25)
-    which = np.clip(np.searchsorted(edges, steps, side="left") - 1, 0, 23)
-    filled = [b for b in range(24) if np.any(which == b)]
-    means = [ret[which == b].mean() for b in filled]
-    centres = [(edges[b] + edges[b + 1]) / 2 for b in filled]
+    steps, returns = ts2xy(logs, X_TIMESTEPS)
+    window = min(window, len(returns))
+    mean_steps, mean_returns = window_func(steps, returns, window, np.mean)
     fig, ax = plt.subplots(figsize=(6, 3.5), dpi=120)
-    ax.plot(steps, ret, ".", alpha=0.3, label="episode return")
-    ax.plot(centres, means, "-o", ms=3, label=f"mean per {edges[1]:,.0f} steps")
+    ax.plot(steps, returns, ".", alpha=0.3, label="episode return")
+    ax.plot(mean_steps, mean_returns, "-", label=f"mean of the last {window} episodes")
     ax.set_xlabel("environment steps")
     ax.set_ylabel("return")
-    ax.set_title("PPO on GranEnv/Excavate-v0")
+    ax.set_title(f"PPO on {ENV_ID}")
     ax.legend()
     fig.tight_layout()
     fig.savefig(png)
@@ -97,35 +147,21 @@ def evaluate_against_baselines(model, episodes: int, out: pathlib.Path, extra: d
                                env_kwargs: dict | None = None) -> dict:  # fmt: skip
     """Evaluate a PPO model (or a saved one's path), the random policy and the scripted excavator.
 
-    All run on the same seeded episodes of envs made with ``env_kwargs``; the PPO policy both
-    deterministic and sampled. The result (with ``env_kwargs``) is printed and written to
-    ``out/evaluation.json``.
+    All run on the same seeded episodes (:func:`evaluate`) of envs made with ``env_kwargs``; the PPO
+    policy both deterministic and sampled. The result (with ``env_kwargs``) is printed and written
+    to ``out/evaluation.json``.
     """
     from stable_baselines3 import PPO
 
-    from gran_env.scripted import ScriptedExcavator
-
     if not isinstance(model, PPO):
         model = PPO.load(model, device="cpu")
-    scripted: dict = {}
-
-    def scripted_policy(obs, env):
-        if env not in scripted:
-            scripted[env] = ScriptedExcavator(env)
-        ctrl = scripted[env]
-        if env.unwrapped.elapsed_steps == 0:
-            ctrl.reset()
-        return ctrl.act()
-
     kw = dict(env_kwargs or {})
     result = {**(extra or {}), "env_kwargs": kw}
     result.update({
-        "ppo_deterministic": evaluate(lambda obs, env: model.predict(obs, deterministic=True)[0], episodes,
-                                      env_kwargs=kw),
-        "ppo_stochastic": evaluate(lambda obs, env: model.predict(obs, deterministic=False)[0], episodes,
-                                   env_kwargs=kw),
-        "random": evaluate(lambda obs, env: env.action_space.sample(), episodes, env_kwargs=kw),
-        "scripted": evaluate(scripted_policy, episodes, env_kwargs=kw),
+        "ppo_deterministic": evaluate(lambda env: model, episodes, env_kwargs=kw, deterministic=True),
+        "ppo_stochastic": evaluate(lambda env: model, episodes, env_kwargs=kw, deterministic=False),
+        "random": evaluate(RandomPolicy, episodes, env_kwargs=kw),
+        "scripted": evaluate(ScriptedPolicy, episodes, env_kwargs=kw),
     })  # fmt: skip
     print(json.dumps(result, indent=2))
     out.mkdir(parents=True, exist_ok=True)
@@ -138,7 +174,7 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--timesteps", type=int, default=100_000)
     ap.add_argument("--n-envs", type=int, default=2)
-    ap.add_argument("--n-steps", type=int, default=256, help="rollout steps per env per update")
+    ap.add_argument("--n-steps", type=int, default=PPO_HYPERPARAMS["n_steps"], help="rollout steps per env per update")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--eval-every", type=int, default=20_000, help="env steps between evaluations")
     ap.add_argument("--eval-episodes", type=int, default=20)
@@ -163,7 +199,7 @@ def main(argv: list[str] | None = None) -> int:
 
     out = pathlib.Path(args.out)
     (out / "monitor").mkdir(parents=True, exist_ok=True)
-    env_id = "gran_env:GranEnv/Excavate-v0"  # imports gran_env in every worker process
+    env_id = f"gran_env:{ENV_ID}"  # imports gran_env in every worker process
     vec_cls = SubprocVecEnv if args.n_envs > 1 else DummyVecEnv
     vec_kwargs = {"start_method": "spawn"} if args.n_envs > 1 else None
     worker_kwargs = {"num_threads": 1, **env_kwargs(args)}
@@ -173,9 +209,8 @@ def main(argv: list[str] | None = None) -> int:
     eval_env = make_vec_env(env_id, n_envs=1, seed=args.seed + 10_000, vec_env_cls=vec_cls, vec_env_kwargs=vec_kwargs,
                             env_kwargs=worker_kwargs)  # fmt: skip
     tensorboard = str(out / "tb") if importlib.util.find_spec("tensorboard") else None
-    model = PPO("MultiInputPolicy", env, n_steps=args.n_steps, batch_size=128, n_epochs=5, learning_rate=3e-4,
-                gamma=0.99, gae_lambda=0.95, ent_coef=0.005, clip_range=0.2, seed=args.seed, verbose=0,
-                tensorboard_log=tensorboard)  # fmt: skip
+    hyperparams = {**PPO_HYPERPARAMS, "n_steps": args.n_steps}
+    model = PPO("MultiInputPolicy", env, **hyperparams, seed=args.seed, verbose=0, tensorboard_log=tensorboard)
     every = max(args.eval_every // args.n_envs, 1)
     callbacks = [
         EvalCallback(eval_env, n_eval_episodes=min(args.eval_episodes, 5), eval_freq=every,

@@ -91,7 +91,7 @@ def test_train_ppo_builds_training_and_evaluation_envs_with_the_same_env_kwargs(
         made.append(kwargs.get("env_kwargs"))
         return real_make_vec_env(*args, **kwargs)
 
-    def recording_evaluate(policy_fn, episodes, seed0=1000, env_kwargs=None):
+    def recording_evaluate(make_policy, episodes, seed0=1000, env_kwargs=None, deterministic=True):
         evaluated.append(env_kwargs)
         return {}
 
@@ -124,3 +124,53 @@ def test_train_ppo_builds_training_and_evaluation_envs_with_the_same_env_kwargs(
     evaluated.clear()
     assert train_ppo.main([*args, "--evaluate", str(out / "final.zip")]) == 0
     assert evaluated == [{}] * 4
+
+
+def test_train_ppo_evaluates_through_evaluate_policy_on_episodes_seeded_1000_and_up():
+    """``evaluate`` gives each episode its own seed (env reset and action space) and reads the Monitor's records."""
+    import gymnasium as gym
+
+    train_ppo = _load_example("train_ppo.py")
+    kw = {"max_episode_steps": 3, "num_threads": 1}
+    result = train_ppo.evaluate(train_ppo.RandomPolicy, 2, seed0=1000, env_kwargs=kw)
+    assert result["episodes"] == 2 and result["mean_steps"] == 3.0
+    env = gym.make("GranEnv/Excavate-v0", **kw)
+    returns, dumped, spilled, success = [], [], [], []
+    for seed in (1000, 1001):
+        env.reset(seed=seed)
+        env.action_space.seed(seed)
+        total, done = 0.0, False
+        while not done:
+            _, reward, terminated, truncated, info = env.step(env.action_space.sample())
+            total += reward
+            done = terminated or truncated
+        returns.append(total)
+        dumped.append(info["mass_dumped"])
+        spilled.append(info["mass_spilled"])
+        success.append(info["success"])
+    env.close()
+    assert result["mean_return"] == pytest.approx(sum(returns) / 2, abs=1e-9)
+    assert result["mean_dumped_kg"] == pytest.approx(sum(dumped) / 2, abs=1e-12)
+    assert result["mean_spilled_kg"] == pytest.approx(sum(spilled) / 2, abs=1e-12)
+    assert result["success_rate"] == sum(success) / 2
+
+
+def test_train_ppo_learning_curve_plots_the_monitor_logs(tmp_path):
+    """A PNG from logs with ended episodes (fewer than the mean's window), none from logs without."""
+    import gymnasium as gym
+    from stable_baselines3.common.monitor import Monitor
+
+    train_ppo = _load_example("train_ppo.py")
+    env = Monitor(gym.make("GranEnv/Excavate-v0", max_episode_steps=2, num_threads=1), str(tmp_path / "0"))
+    png = tmp_path / "curve.png"
+    train_ppo.learning_curve(tmp_path, png)
+    assert not png.exists()
+    for seed in range(3):
+        env.reset(seed=seed)
+        done = False
+        while not done:
+            *_, terminated, truncated, _ = env.step(env.action_space.sample())
+            done = terminated or truncated
+    env.close()
+    train_ppo.learning_curve(tmp_path, png)
+    assert png.stat().st_size > 0
