@@ -1,20 +1,20 @@
 """The main job: ``python -m gran_env`` runs the scripted excavator for one episode.
 
 It shows a progress bar, prints what was dug and dumped and the env steps per second, and
-writes an animation of the episode (GIF, or MP4 when the name ends in .mp4). Before the
-episode it checks the output: an MP4 needs the video extra (``pip install "gran-env[video]"``,
-for imageio-ffmpeg), else ``gymnasium.error.DependencyNotInstalled`` is raised at once; another
-extension or a missing folder is a usage error.
+writes a video of the episode through ``gymnasium.utils.save_video``: the MP4
+``<out>/<name-prefix>-episode-0.mp4``, named as ``gymnasium.wrappers.RecordVideo`` names its
+files. Before the episode it checks the output: the video needs moviepy, the video extra
+(``pip install "gran-env[video]"``), else ``gymnasium.error.DependencyNotInstalled`` is raised at
+once; an ``--out`` that is a file, or is named like a video file, is a usage error.
 
 Usage::
 
-    python -m gran_env --seed 0 --out excavation.gif
+    python -m gran_env --seed 0 --out videos
 """
 
 from __future__ import annotations
 
 import argparse
-import importlib
 import pathlib
 import time
 
@@ -24,20 +24,30 @@ import gran_env  # noqa: F401
 from gran_env.scripted import ScriptedExcavator
 
 
-def check_video_writer() -> None:
-    """Raise ``DependencyNotInstalled`` naming the ``video`` extra unless imageio can write MP4.
+def check_video_writer():
+    """Return ``gymnasium.utils.save_video.save_video``, or raise ``DependencyNotInstalled`` naming the video extra.
 
-    imageio writes MP4 through imageio-ffmpeg (the ``video`` extra) or PyAV.
+    ``save_video`` writes MP4 through moviepy, which the ``video`` extra installs.
     """
-    for module in ("imageio_ffmpeg", "av"):
-        try:
-            importlib.import_module(module)
-            return
-        except ImportError:
-            continue
-    raise gym.error.DependencyNotInstalled(
-        'writing an MP4 needs imageio-ffmpeg: pip install "gran-env[video]" (or write a .gif)'
-    )
+    try:
+        from gymnasium.utils.save_video import save_video
+    except (ImportError, gym.error.DependencyNotInstalled) as e:
+        raise gym.error.DependencyNotInstalled(
+            'writing the video needs moviepy: pip install "gran-env[video]" (or --out "" for no video)'
+        ) from e
+    return save_video
+
+
+def _video_path(ap: argparse.ArgumentParser, args: argparse.Namespace) -> pathlib.Path | None:
+    """The MP4 that ``save_video`` writes for ``args``, or None for ``--out ''``; exits on a bad ``--out``."""
+    if not args.out:
+        return None
+    folder = pathlib.Path(args.out)
+    if folder.suffix.lower() in (".gif", ".mp4"):
+        ap.error(f"--out {args.out!r}: expected the folder for the video, not a file name")
+    if folder.exists() and not folder.is_dir():
+        ap.error(f"--out {args.out!r}: a file, expected a folder")
+    return folder / f"{args.name_prefix}-episode-0.mp4"
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -46,26 +56,20 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--preset", default="fast", choices=("fast", "paper"))
     ap.add_argument("--max-steps", type=int, default=gran_env.MAX_EPISODE_STEPS)
-    ap.add_argument("--out", default="excavation.gif", help="animation path (.gif or .mp4); '' for none")
-    ap.add_argument("--every", type=int, default=2, help="keep every k-th frame in the animation")
+    ap.add_argument("--out", default="videos", help="folder for the MP4 (made if missing); '' for no video")
+    ap.add_argument("--name-prefix", default="excavation", help="the MP4's name: <prefix>-episode-0.mp4")
+    ap.add_argument("--every", type=int, default=2, help="keep every k-th frame in the video")
     args = ap.parse_args(argv)
-    if args.out:
-        out = pathlib.Path(args.out)
-        if out.suffix.lower() not in (".gif", ".mp4"):
-            ap.error(f"--out {args.out!r}: expected a .gif or .mp4 file name, or '' for none")
-        if not out.parent.is_dir():
-            ap.error(f"--out {args.out!r}: the folder {str(out.parent)!r} does not exist")
-        if out.suffix.lower() == ".mp4":
-            check_video_writer()
+    video = _video_path(ap, args)
+    save_video = check_video_writer() if video else None
 
-    import imageio.v2 as imageio
     from tqdm import tqdm
 
     env = gym.make("GranEnv/Excavate-v0", preset=args.preset, render_mode="rgb_array",
                    max_episode_steps=args.max_steps)  # fmt: skip
     policy = ScriptedExcavator(env)
     obs, info = env.reset(seed=args.seed)
-    frames = [env.render()] if args.out else []
+    frames = [env.render()] if video else []
     sim_time = 0.0
     t0 = time.perf_counter()
     steps = 0
@@ -76,7 +80,7 @@ def main(argv: list[str] | None = None) -> int:
             t1 = time.perf_counter()
             if steps > 1:  # the first step loads or compiles the numba kernels
                 sim_time += t1 - t0
-            if args.out and steps % args.every == 0:
+            if video and steps % args.every == 0:
                 frames.append(env.render())
             t0 = time.perf_counter()
             bar.update(1)
@@ -90,13 +94,10 @@ def main(argv: list[str] | None = None) -> int:
     print(f"{timed} steps after the first in {sim_time:.2f} s of env time: {timed / max(sim_time, 1e-9):.1f} "
           "env steps per second "
           f"({info['n_lr']} LR particles, {info['n_hr']} HR grains)")  # fmt: skip
-    if args.out:
-        fps = env.metadata["render_fps"] / args.every
-        if args.out.lower().endswith(".mp4"):
-            imageio.mimsave(args.out, frames, fps=fps)
-        else:
-            imageio.mimsave(args.out, frames, duration=1000.0 / fps, loop=0)
-        print(f"wrote {args.out} ({len(frames)} frames)")
+    if video:
+        save_video(frames, str(video.parent), episode_trigger=lambda episode: True, name_prefix=args.name_prefix,
+                   fps=env.metadata["render_fps"] / args.every)  # fmt: skip
+        print(f"wrote {video} ({len(frames)} frames)")
     env.close()
     return 0
 

@@ -53,13 +53,16 @@ def test_example_has_help_and_docstring(name):
     assert res.returncode == 0 and "usage" in res.stdout.lower()
 
 
-def test_main_job_runs_and_writes_an_animation(tmp_path):
-    out = tmp_path / "demo.gif"
+def test_main_job_runs_and_writes_a_video(tmp_path):
+    """The MP4 is named as ``gymnasium.wrappers.RecordVideo`` names its files, in a folder made for it."""
+    out = tmp_path / "videos"
     res = subprocess.run([sys.executable, "-m", "gran_env", "--max-steps", "6", "--out", str(out)],
                          capture_output=True, text=True, cwd=tmp_path)  # fmt: skip
     assert res.returncode == 0, res.stderr
     assert "env steps per second" in res.stdout and "dumped" in res.stdout
-    assert out.stat().st_size > 0
+    video = out / "excavation-episode-0.mp4"
+    assert video.stat().st_size > 0 and f"wrote {video}" in res.stdout
+    assert [p.name for p in out.iterdir()] == [video.name]
 
 
 def test_readme_quick_start_runs():

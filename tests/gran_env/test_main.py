@@ -18,23 +18,47 @@ def no_env(monkeypatch):
     monkeypatch.setattr(gym, "make", refuse)
 
 
-def test_mp4_without_the_video_extra_fails_before_the_episode(monkeypatch, tmp_path, no_env):
-    for module in ("imageio_ffmpeg", "av"):
+@pytest.fixture
+def no_moviepy(monkeypatch):
+    """Make moviepy (the video extra) unimportable, and gymnasium's save_video load anew."""
+    for module in ("moviepy", "moviepy.video.io.ImageSequenceClip"):
         monkeypatch.setitem(sys.modules, module, None)  # import raises ImportError
-    with pytest.raises(gym.error.DependencyNotInstalled, match=r"imageio-ffmpeg.*gran-env\[video\]"):
-        main_job.main(["--out", str(tmp_path / "episode.mp4"), "--max-steps", "2"])
-    assert not (tmp_path / "episode.mp4").exists()
+    monkeypatch.delitem(sys.modules, "gymnasium.utils.save_video", raising=False)
 
 
-def test_mp4_with_the_video_extra_passes_the_check():
-    pytest.importorskip("imageio_ffmpeg")
-    main_job.check_video_writer()
+def test_video_without_the_video_extra_fails_before_the_episode(tmp_path, no_env, no_moviepy):
+    with pytest.raises(gym.error.DependencyNotInstalled, match=r"moviepy.*gran-env\[video\]"):
+        main_job.main(["--out", str(tmp_path / "videos"), "--max-steps", "2"])
+    assert not (tmp_path / "videos").exists()
 
 
-@pytest.mark.parametrize("name", ["episode.avi", "missing/episode.gif"])
-def test_bad_output_name_is_a_usage_error_before_the_episode(tmp_path, capsys, no_env, name):
+def test_video_with_the_video_extra_passes_the_check():
+    pytest.importorskip("moviepy")
+    from gymnasium.utils.save_video import save_video
+
+    assert main_job.check_video_writer() is save_video
+
+
+def test_no_video_needs_no_video_extra(monkeypatch, no_moviepy):
+    """``--out ''`` skips the check: without moviepy the run still reaches the env."""
+
+    class ReachedTheEnv(Exception):
+        pass
+
+    def reached(*args, **kwargs):
+        raise ReachedTheEnv
+
+    monkeypatch.setattr(gym, "make", reached)
+    with pytest.raises(ReachedTheEnv):
+        main_job.main(["--out", "", "--max-steps", "2"])
+
+
+@pytest.mark.parametrize("name", ["episode.mp4", "episode.gif", "a_file"])
+def test_bad_output_folder_is_a_usage_error_before_the_episode(tmp_path, capsys, no_env, name):
+    (tmp_path / "a_file").write_text("")
     with pytest.raises(SystemExit) as done:
         main_job.main(["--out", str(tmp_path / name), "--max-steps", "2"])
     assert done.value.code == 2
     err = capsys.readouterr().err
-    assert "--out" in err and (".gif or .mp4" in err or "does not exist" in err)
+    assert "--out" in err and ("not a file name" in err or "a file, expected a folder" in err)
+    assert not list(tmp_path.glob("*.mp4"))
