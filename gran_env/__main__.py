@@ -3,9 +3,10 @@
 It shows a progress bar, prints what was dug and dumped and the env steps per second, and
 writes a video of the episode through ``gymnasium.utils.save_video``: the MP4
 ``<out>/<name-prefix>-episode-0.mp4``, named as ``gymnasium.wrappers.RecordVideo`` names its
-files. Before the episode it checks the output: the video needs moviepy, the video extra
-(``pip install "gran-env[video]"``), else ``gymnasium.error.DependencyNotInstalled`` is raised at
-once; an ``--out`` that is a file, or is named like a video file, is a usage error.
+files. The video needs moviepy, the video extra (``pip install "gran-env[video]"``): without it
+the default run writes no video and says so, and an explicit ``--out`` raises
+``gymnasium.error.DependencyNotInstalled`` before the episode; an ``--out`` that is a file, or is
+named like a video file, is a usage error.
 
 Usage::
 
@@ -16,6 +17,8 @@ from __future__ import annotations
 
 import argparse
 import pathlib
+import sys
+import threading
 import time
 
 import gymnasium as gym
@@ -38,6 +41,15 @@ def check_video_writer():
     return save_video
 
 
+def _has_video_extra() -> bool:
+    """Whether moviepy, which ``save_video`` writes with, imports."""
+    try:
+        import moviepy  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
 def _video_path(ap: argparse.ArgumentParser, args: argparse.Namespace) -> pathlib.Path | None:
     """The MP4 that ``save_video`` writes for ``args``, or None for ``--out ''``; exits on a bad ``--out``."""
     if not args.out:
@@ -50,16 +62,39 @@ def _video_path(ap: argparse.ArgumentParser, args: argparse.Namespace) -> pathli
     return folder / f"{args.name_prefix}-episode-0.mp4"
 
 
+#: Seconds the first reset and step may take before the main job says that numba is compiling.
+COMPILE_NOTICE_AFTER = 2.0
+
+
+def compile_notice(after: float = COMPILE_NOTICE_AFTER) -> threading.Timer:
+    """A started timer that prints, unless cancelled within ``after`` seconds, that the kernels compile.
+
+    A fresh install compiles the simulator's numba kernels in its first reset and steps (they are
+    cached on disk afterwards); cancel the timer once the first step has returned.
+    """
+    timer = threading.Timer(after, print, args=(
+        "compiling the simulator's numba kernels: the first run takes about a minute (they are cached on disk "
+        "for later runs)",), kwargs={"file": sys.stderr, "flush": True})  # fmt: skip
+    timer.daemon = True
+    timer.start()
+    return timer
+
+
 def main(argv: list[str] | None = None) -> int:
     """Command-line entry point."""
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--preset", default="fast", choices=("fast", "paper"))
     ap.add_argument("--max-steps", type=int, default=gran_env.MAX_EPISODE_STEPS)
-    ap.add_argument("--out", default="videos", help="folder for the MP4 (made if missing); '' for no video")
+    ap.add_argument("--out", default=None, help="folder for the MP4 (made if missing); '' for no video "
+                    "(default: videos, when the video extra is installed)")  # fmt: skip
     ap.add_argument("--name-prefix", default="excavation", help="the MP4's name: <prefix>-episode-0.mp4")
     ap.add_argument("--every", type=int, default=2, help="keep every k-th frame in the video")
     args = ap.parse_args(argv)
+    if args.out is None:
+        args.out = "videos" if _has_video_extra() else ""
+        if not args.out:
+            print('no video: the video extra is not installed (pip install "gran-env[video]")')
     video = _video_path(ap, args)
     save_video = check_video_writer() if video else None
 
@@ -68,6 +103,7 @@ def main(argv: list[str] | None = None) -> int:
     env = gym.make("GranEnv/Excavate-v0", preset=args.preset, render_mode="rgb_array",
                    max_episode_steps=args.max_steps)  # fmt: skip
     policy = ScriptedExcavator(env)
+    notice = compile_notice()
     obs, info = env.reset(seed=args.seed)
     frames = [env.render()] if video else []
     sim_time = 0.0
@@ -80,6 +116,8 @@ def main(argv: list[str] | None = None) -> int:
             t1 = time.perf_counter()
             if steps > 1:  # the first step loads or compiles the numba kernels
                 sim_time += t1 - t0
+            else:
+                notice.cancel()
             if video and steps % args.every == 0:
                 frames.append(env.render())
             t0 = time.perf_counter()

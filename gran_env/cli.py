@@ -3,7 +3,7 @@
 Subcommands (each takes ``--help`` for its own options)::
 
     gran-env demo     # the scripted excavator for one episode, with an MP4 of it (python -m gran_env)
-    gran-env bench    # env steps per second and reset time, as JSON (python -m gran_env.bench)
+    gran-env bench    # env steps per second while the scripted excavator digs, as JSON (python -m gran_env.bench)
 
 Training is an example script, not part of the package: ``python examples/train_ppo.py --help``
 in a checkout or the source distribution.
@@ -18,7 +18,7 @@ import sys
 #: Subcommand name -> (module whose ``main(argv)`` runs it, one-line summary).
 COMMANDS: dict[str, tuple[str, str]] = {
     "demo": ("gran_env.__main__", "run the scripted excavator for one episode and write an MP4 of it"),
-    "bench": ("gran_env.bench", "time env steps and resets, report them as JSON"),
+    "bench": ("gran_env.bench", "time env steps under the scripted or random policy, report them as JSON"),
 }
 
 

@@ -40,7 +40,7 @@ from sim.kernels.adaptivity import (
 from sim.kernels.groups import Held
 from sim.kernels.held import tighten_held, update_held, update_walls
 from sim.neighbors import NeighborGrid
-from sim.state import FIELD_SUPPORT, FLAG_MOVED, FLAG_SETTLE, HELD_SLOTS, ParticleState
+from sim.state import FIELD_SUPPORT, FLAG_ASLEEP, FLAG_MOVED, FLAG_RESTING, FLAG_SETTLE, HELD_SLOTS, ParticleState
 
 
 def particles_of(state: ParticleState) -> Particles:
@@ -335,6 +335,7 @@ class Adaptivity:
         p, st, n = s.params, s.state, s.state.n
         changed = pushed | (st.cooldown[:n] == p.adaptive_cooldown)
         st.flags[:n][changed] |= FLAG_MOVED
+        st.flags[:n][changed] &= ~(FLAG_RESTING | FLAG_ASLEEP)  # changed particles must find their rest again
         changed &= ~self.scratch.dead[:n]
         grid = self.grid.cells()
         flag_near(st.x, n, changed, p.adaptive_settle_reach * p.radius, grid, self.near, self._near_tmp, st.flags,

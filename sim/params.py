@@ -94,6 +94,10 @@ class SimParams:
     sleep_speed: float = bounded_float(0.02, 0.0, 1.0)
     """Particles slower than this after a substep do not move (they sleep) [m/s]; see
     :func:`sim.kernels.pbd.update_velocities`."""
+    rest_tolerance: float = bounded_float(1e-3, 0.0, 1.0)
+    """A sleeping particle whose held velocity changes by at most this in a substep rests [m/s];
+    a resting particle all of whose contact partners rest sits the next substep out (frozen, see
+    :func:`sim.kernels.pbd.mark_frozen`). 0: nothing rests or freezes."""
 
     # --- material --------------------------------------------------------------------------
     radius: float = bounded_float(0.025, 0.0, 1.0, lo_open=True)

@@ -17,7 +17,7 @@ from sim.kernels.pbd import all_finite
 from sim.kernels.upsample import sphere_cap_heights
 from sim.params import SimParams
 from sim.solver import Solver
-from sim.state import FLAG_MOVED, FLAG_SETTLE, LRView, ParticleState
+from sim.state import FLAG_ASLEEP, FLAG_MOVED, FLAG_RESTING, FLAG_SETTLE, LRView, ParticleState
 from sim.upsample import HRParticles, map_area
 
 #: Phase names of :attr:`Simulator.timings_ms`: the paper's Table 1 (LR update, HR update,
@@ -165,6 +165,7 @@ class Simulator:
                 b.set_velocity(*motion)
         s.v[: s.n] = 0.0
         s.v_held[: s.n] = 0.0
+        s.flags[: s.n] &= ~(FLAG_RESTING | FLAG_ASLEEP)  # the held velocities changed: each must find its rest again
         s.calm[: s.n] = resting * self.params.frame_dt if speed <= self.params.adaptive_merge_speed else 0.0
         self.time = 0.0
         self.frame = 0

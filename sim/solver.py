@@ -14,6 +14,7 @@ from sim.kernels.pbd import (
     VelocityRule,
     bounding_box,
     jacobi_pass,
+    mark_frozen,
     max_displacement,
     predict,
     project_colliders,
@@ -22,7 +23,7 @@ from sim.kernels.pbd import (
 )
 from sim.neighbors import NeighborGrid
 from sim.params import SimParams
-from sim.state import FLAG_MOVED, FLAG_SETTLE, HELD_SLOTS, ParticleState
+from sim.state import FLAG_ASLEEP, FLAG_MOVED, FLAG_RESTING, FLAG_SETTLE, HELD_SLOTS, ParticleState
 
 #: The lists are rebuilt once some particle has moved this fraction of the margin since the last
 #: build (a Verlet skin: two particles closing in each by less than half the margin stay listed).
@@ -58,14 +59,17 @@ class Solver:
                                  p.max_neighbors)  # fmt: skip
         width = p.max_neighbors + HELD_SLOTS  # see attach_held
         self.contacts = Contacts(np.zeros((cap, width), dtype=np.int32), np.zeros(cap, dtype=np.int64),
-                                 np.zeros((cap, width)), np.zeros((cap, width)), np.zeros((cap, width)))  # fmt: skip
+                                 np.zeros((cap, width)), np.zeros((cap, width)), np.zeros((cap, width)),
+                                 np.zeros(cap, dtype=np.uint8))  # fmt: skip
         self.walls = WallContacts(state.held_wall, np.zeros((cap, 7)), np.zeros((cap, 7)))
         self.friction = Friction(p.friction_static, p.friction_kinetic, p.boundary_friction_static,
                                  p.boundary_friction_kinetic, p.bucket_friction_static, p.bucket_friction_kinetic,
                                  p.relaxation)  # fmt: skip
         self._stabilize = Friction(0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0)  # contacts only, unrelaxed
-        self._rules = {settle: VelocityRule(p.max_speed, p.sleep_speed, int(FLAG_MOVED), int(settle))
+        self._rules = {settle: VelocityRule(p.max_speed, p.sleep_speed, int(FLAG_MOVED), int(settle),
+                                            int(FLAG_RESTING), int(FLAG_ASLEEP), p.rest_tolerance)
                        for settle in (0, FLAG_SETTLE)}  # fmt: skip
+        self._freeze_bits = (int(FLAG_RESTING), int(FLAG_ASLEEP), int(FLAG_SETTLE))
         self._still = BucketPose(np.eye(3), np.zeros(3))
         self._held = Held(state.held_count, state.held_row, state.held_dist)
         self._held_tmp = Held(np.zeros(cap, dtype=np.int64), np.zeros((cap, HELD_SLOTS), dtype=np.int64),
@@ -94,12 +98,14 @@ class Solver:
             np.copyto(self._v_start[:n], s.v[:n])
         predict(s.x, s.v, s.v_held, n, dt, gravity, self.params.damping, s.x_prev, s.x_pred)
         t_lists = self._refresh_neighbors()
+        mark_frozen(s.x, s.x_pred, s.flags, n, s.radius, self.contacts, self.colliders, end, self.margin,
+                    self._freeze_bits, self.contacts.frozen)  # fmt: skip
         self._stabilize_start(start)
         solve_iterations(self.params.iterations, s.x_pred, s.x_prev, s.correction, n, s.radius, s.inv_mass,
                          self.contacts, self.walls, self.colliders, end, motion, self.friction)  # fmt: skip
         update_velocities(s.x, s.x_prev, s.x_pred, s.v, s.v_held, s.flags, n, dt,
                           self._rules[FLAG_SETTLE if settle else 0], self._v_start, s.radius, self.walls,
-                          self.colliders, end)  # fmt: skip
+                          self.colliders, end, self.contacts.frozen)  # fmt: skip
         if bucket is not None:
             bucket.end_substep()
         return t_lists
@@ -116,9 +122,13 @@ class Solver:
             s.x_prev, s.correction = s.correction, s.x_prev
 
     def project_positions(self, pose: BucketPose) -> None:
-        """Push the particle positions out of the colliders, the bucket at ``pose`` (velocities kept)."""
+        """Push the particle positions out of the colliders, the bucket at ``pose`` (velocities kept).
+
+        No particle rests afterwards (``FLAG_RESTING`` is cleared): the moved ones must settle again.
+        """
         s = self.state
         project_colliders(s.x, s.n, s.radius, self.walls, self.colliders, pose)
+        s.flags[: s.n] &= ~(FLAG_RESTING | FLAG_ASLEEP)
 
     # ------------------------------------------------------------------ neighbour lists
     @property

@@ -13,6 +13,13 @@ FLAG_SETTLE = np.int32(8)
 #: Flag bit: the particle is a child of a split (cleared when it merges). A cool-down blocks only
 #: the change back: a split child cannot merge, a merged particle cannot split until it ends.
 FLAG_SPLIT = np.int32(16)
+#: Flag bit: the particle slept through its last substep and its held velocity did not change
+#: (a fixed point: with its neighbours at rest, the next substep would repeat the last one).
+#: Set and cleared by ``sim.kernels.pbd.update_velocities``; anything that moves or changes a
+#: particle outside a substep clears it.
+FLAG_RESTING = np.int32(32)
+#: Flag bit: the particle slept through its last substep (it ended it at its start position).
+FLAG_ASLEEP = np.int32(64)
 
 #: Support radius of an LR particle's velocity field for the HR grains, in its radii.
 FIELD_SUPPORT = 3.0

@@ -78,6 +78,9 @@ class Contacts(NamedTuple):
     """Normal correction of each contact so far this substep [m], (>= n, L)."""
     tangent: np.ndarray
     """Friction applied by each contact so far this substep [m], (>= n, L)."""
+    frozen: np.ndarray
+    """1 where a particle sits this substep out at its start position, (>= n,) uint8
+    (``sim.kernels.pbd.mark_frozen``)."""
 
 
 class WallContacts(NamedTuple):

@@ -288,7 +288,8 @@ def jacobi_pass(src, ref, dst, n, radius, inv_mass, contacts, walls, col, pose, 
     """One Jacobi iteration: particle contacts (averaged), then colliders (in full), ``src -> dst``.
 
     Gather form: particle ``i`` reads ``src`` of its neighbours and writes only ``dst[i]`` (and
-    its own accumulator rows), so the loop is race-free and thread-count independent.
+    its own accumulator rows), so the loop is race-free and thread-count independent. A particle
+    with ``contacts.frozen`` set keeps its position and accumulators.
 
     Args:
         src: positions the constraints are evaluated at [m], (>= n, 3).
@@ -307,7 +308,13 @@ def jacobi_pass(src, ref, dst, n, radius, inv_mass, contacts, walls, col, pose, 
     """
     friction = not stabilize
     ball = bucket_sphere(col.bucket_boxes, pose.rot, pose.trans)
+    frozen = contacts.frozen
     for i in prange(n):
+        if frozen[i]:  # sits the substep out (mark_frozen): no neighbour of it moves
+            dst[i, 0] = src[i, 0]
+            dst[i, 1] = src[i, 1]
+            dst[i, 2] = src[i, 2]
+            continue
         cx, cy, cz = _particle_correction(i, src, ref, inv_mass, contacts, friction, mu, first)
         px, py, pz = _collide_point(i, (src[i, 0] + cx, src[i, 1] + cy, src[i, 2] + cz), radius[i], ref, friction,
                                     first, walls, col, pose, ball, motion, mu)  # fmt: skip
@@ -383,22 +390,41 @@ class VelocityRule(NamedTuple):
     """Flag bit set on a particle whose position changes."""
     settle: int
     """Flag bit of particles that must not gain speed this substep (0: none)."""
+    resting: int
+    """Flag bit set on a sleeping particle whose held velocity changed by at most ``rest_tolerance``."""
+    asleep: int
+    """Flag bit set on a particle that sleeps this substep."""
+    rest_tolerance: float
+    """Largest change of the held velocity, per component, of a resting particle [m/s] (0: none rests)."""
+
+
+@njit(inline="always")
+def _rest_bits(flags, rule, sleeping, change):
+    """A particle's flags after its substep, with ``rule.asleep`` and ``rule.resting`` updated.
+
+    ``rule.asleep`` while ``sleeping``; ``rule.resting`` while also every component of ``change``
+    (new minus old held velocity [m/s]) is at most a positive ``rule.rest_tolerance``.
+    """
+    bits = rule.asleep | rule.resting
+    if not sleeping:
+        return flags & ~bits
+    tol = rule.rest_tolerance
+    if tol > 0.0 and abs(change[0]) <= tol and abs(change[1]) <= tol and abs(change[2]) <= tol:
+        return flags | bits
+    return (flags & ~rule.resting) | rule.asleep
 
 
 @pnjit()
-def update_velocities(x, x_prev, x_pred, v, v_held, flags, n, dt, rule, v_start, radius, walls, col, pose):
+def update_velocities(x, x_prev, x_pred, v, v_held, flags, n, dt, rule, v_start, radius, walls, col, pose, frozen):
     """Project out of the colliders, then ``v = (x_pred - x_prev) / dt`` (clamped) and ``x = x_pred``.
 
-    The projection (:func:`project_colliders`, fused here to save a pass over the particles)
-    guarantees that no particle ends the substep inside a collider.
+    The projection (:func:`project_colliders`, fused here) keeps every particle out of the colliders.
 
     Sleeping: a particle slower than ``rule.sleep_speed`` that the bucket did not touch this
     substep (``walls.normal[i, 6]`` is 0) stays at its start position (pushed out of the
-    colliders if it was in one) with ``v = 0``, and its computed velocity is held back in
-    ``v_held`` (added again by the next :func:`predict`). A particle the contacts hold (resting
-    or slightly creeping) keeps a small, bounded held velocity and does not drift; one that
-    really accelerates (sliding, falling) builds up speed over the substeps and wakes up once
-    past the threshold.
+    colliders if it was in one) with ``v = 0``; its computed velocity is held back in ``v_held``
+    (added again by the next :func:`predict`). One the contacts hold keeps a small, bounded held
+    velocity; one that really accelerates builds up speed and wakes up past the threshold.
 
     Args:
         x: positions [m], (>= n, 3): start of the substep on entry, ``x_pred`` on return.
@@ -413,10 +439,18 @@ def update_velocities(x, x_prev, x_pred, v, v_held, flags, n, dt, rule, v_start,
             into kinetic energy (the paper's energy-neutral step).
         radius, walls, col, pose: the colliders at the end of the substep (see
             :func:`project_colliders`).
+        frozen: (>= n,) uint8: a frozen particle (:func:`mark_frozen`) keeps x, v_held, flags; v = 0.
+
+    Flags: a sleeping particle gets ``rule.asleep``, and ``rule.resting`` too when its held
+    velocity changes by at most ``rule.rest_tolerance`` (see :func:`_rest_bits`).
     """
     inv_dt = 1.0 / dt
     ball = bucket_sphere(col.bucket_boxes, pose.rot, pose.trans)
     for i in prange(n):
+        if frozen[i]:
+            for a in range(3):
+                v[i, a] = 0.0
+            continue
         px, py, pz = _project_point(i, (x_pred[i, 0], x_pred[i, 1], x_pred[i, 2]), radius[i], walls, col, pose, ball)
         x_pred[i, 0] = px
         x_pred[i, 1] = py
@@ -428,10 +462,12 @@ def update_velocities(x, x_prev, x_pred, v, v_held, flags, n, dt, rule, v_start,
         settling = (flags[i] & rule.settle) != 0 and (
             speed * speed > v_start[i, 0] ** 2 + v_start[i, 1] ** 2 + v_start[i, 2] ** 2
         )
+        sleeping = not settling and speed < rule.sleep_speed and walls.normal[i, 6] <= 0.0
+        flags[i] = _rest_bits(flags[i], rule, sleeping, (vx - v_held[i, 0], vy - v_held[i, 1], vz - v_held[i, 2]))
         if settling:
             for a in range(3):
                 v[i, a] = v_start[i, a]
-        elif speed < rule.sleep_speed and walls.normal[i, 6] <= 0.0:
+        elif sleeping:
             v_held[i, 0] = vx
             v_held[i, 1] = vy
             v_held[i, 2] = vz
@@ -458,6 +494,40 @@ def update_velocities(x, x_prev, x_pred, v, v_held, flags, n, dt, rule, v_start,
             flags[i] |= rule.moved
         for a in range(3):
             x[i, a] = x_pred[i, a]
+
+
+@pnjit()
+def mark_frozen(x, x_pred, flags, n, radius, contacts, col, pose, reach, bits, frozen):
+    """Freeze, for one substep, each resting particle whose contact partners all slept.
+
+    ``bits`` = (resting, asleep, unsettled) flag bits: a particle is frozen when it carries
+    ``resting`` and not ``unsettled``, every partner in its contact list (``contacts.row``)
+    carries ``asleep``, and it is farther than ``reach`` [m] (plus its radius) from the ball
+    holding the bucket at ``pose`` (``col``). Its substep would end where it starts (it sleeps
+    among particles that do not move), so the solve leaves it out: ``frozen[i]`` = 1 and its
+    predicted position is its position ``x`` [m]; a partner that is not frozen still sees it
+    there. Gather form: row ``i`` reads the partners' flags and writes only its own entries.
+    """
+    resting, asleep, unsettled = bits
+    ball = bucket_sphere(col.bucket_boxes, pose.rot, pose.trans)
+    row = contacts.row
+    count = contacts.count
+    for i in prange(n):
+        still = (flags[i] & resting) != 0 and (flags[i] & unsettled) == 0
+        if still and col.has_bucket:
+            dx = x[i, 0] - ball[0]
+            dy = x[i, 1] - ball[1]
+            dz = x[i, 2] - ball[2]
+            still = dx * dx + dy * dy + dz * dz > (ball[3] + radius[i] + reach) ** 2
+        if still:
+            for a in range(count[i]):
+                if (flags[row[i, a]] & asleep) == 0:
+                    still = False
+                    break
+        frozen[i] = 1 if still else 0
+        if still:
+            for k in range(3):
+                x_pred[i, k] = x[i, k]
 
 
 @njit()

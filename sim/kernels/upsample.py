@@ -12,9 +12,11 @@ groups in a ``prange`` kernel (numba 0.68):
   read and written through that one name: writes through a field read inside the body
   (``grains.x[i, 0] = ...``) are dropped, and so may be those through an array unpacked from a
   group (``xh, vh = grains``). A called, not inlined kernel may write through a group.
-- :func:`advect` takes every array out before its loop: one read from a group inside the body
-  stops numba hoisting the terms that depend only on it (``dt * gravity[k]``), which changes the
-  fused multiply-adds of its fastmath code, and so the results.
+- :func:`advect` takes every array out before its loop, so that numba hoists the terms that
+  depend only on them (``dt * gravity[k]``) out of it.
+
+No kernel here uses fastmath: with reassociation or contraction allowed, the code numba compiles
+in a process rounds differently from the code it loads from its disk cache.
 """
 
 import math
@@ -279,7 +281,7 @@ def _gather_candidates(ci, cj, ck, origin, h, dims, reach, start, lr_p, lr_v, lr
     return nc
 
 
-@pnjit(fastmath={"reassoc", "contract", "nsz"})
+@pnjit()
 def advect(grains, m, field, grid, colliders, motion, activity, rule, order, n_workers, cand):
     """Move the first ``m`` grains by the LR velocity field for one step ``rule.dt`` [s], in place.
 
@@ -366,8 +368,7 @@ def _field_sums(px, py, pz, cx, cy, cz, cvx, cvy, cvz, cinv, nc):
 
     The candidates are positions ``cx``, ``cy``, ``cz`` [m], velocities ``cvx``, ``cvy``, ``cvz``
     [m/s] and 1 / r^2 ``cinv``. With u = d^2 / r_j^2 and support h_j = FIELD_SUPPORT r_j,
-    w_j = max(0, 1 - d^2 / h_j^2)^3. Returns sum w, max w, sum w v (x, y, z) and min u. Inlined
-    into :func:`advect`, whose fastmath flags let this loop vectorize.
+    w_j = max(0, 1 - d^2 / h_j^2)^3. Returns sum w, max w, sum w v (x, y, z) and min u.
     """
     wsum = 0.0
     wmax = 0.0

@@ -53,6 +53,19 @@ def test_no_video_needs_no_video_extra(monkeypatch, no_moviepy):
         main_job.main(["--out", "", "--max-steps", "2"])
 
 
+def test_default_run_without_the_video_extra_writes_no_video_and_says_so(monkeypatch, no_moviepy, capsys):
+    class ReachedTheEnv(Exception):
+        pass
+
+    def reached(*args, **kwargs):
+        raise ReachedTheEnv
+
+    monkeypatch.setattr(gym, "make", reached)
+    with pytest.raises(ReachedTheEnv):
+        main_job.main(["--max-steps", "2"])
+    assert 'no video: the video extra is not installed (pip install "gran-env[video]")' in capsys.readouterr().out
+
+
 @pytest.mark.parametrize("name", ["episode.mp4", "episode.gif", "a_file"])
 def test_bad_output_folder_is_a_usage_error_before_the_episode(tmp_path, capsys, no_env, name):
     (tmp_path / "a_file").write_text("")
@@ -62,3 +75,14 @@ def test_bad_output_folder_is_a_usage_error_before_the_episode(tmp_path, capsys,
     err = capsys.readouterr().err
     assert "--out" in err and ("not a file name" in err or "a file, expected a folder" in err)
     assert not list(tmp_path.glob("*.mp4"))
+
+
+def test_compile_notice_is_printed_only_when_the_start_is_slow(capsys):
+    import time
+
+    main_job.compile_notice(after=0.05).join()
+    assert "compiling the simulator's numba kernels" in capsys.readouterr().err
+    quick = main_job.compile_notice(after=0.5)
+    quick.cancel()
+    time.sleep(0.6)
+    assert capsys.readouterr().err == ""

@@ -91,3 +91,31 @@ def test_read_only_install_caches_in_numba_cache_dir(read_only_install, tmp_path
     assert res.returncode == 0, res.stderr[-3000:] + res.stdout[-1000:]
     assert res.stdout.split("WARNINGS", 1)[1].strip() == "[]"
     assert any(p.name.startswith("pbd.all_finite") for p in cache.rglob("*.nbi"))
+
+
+#: a short piling run with grains; prints a digest of its snapshot
+DIGEST = """
+import hashlib
+import sim
+s = sim.scenes.build("piling", seed=3, scale=0.15, hr_per_lr=4)
+s.step(90)
+snap = s.snapshot()
+h = hashlib.sha256()
+for key in sorted(snap):
+    h.update(key.encode())
+    h.update(snap[key].tobytes())
+print("DIGEST", h.hexdigest(), s.state.n, s.hr.n)
+"""
+
+
+@pytest.mark.slow
+def test_cached_kernels_compute_what_freshly_compiled_ones_do(tmp_path):
+    """The first process compiles every kernel into an empty cache, the second loads them: same bits."""
+    env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path / "numba-cache"), "PYTHONPATH": str(ROOT)}
+    digests = []
+    for _ in range(2):
+        res = subprocess.run([sys.executable, "-c", DIGEST], capture_output=True, text=True, env=env, cwd=tmp_path)
+        assert res.returncode == 0, res.stderr
+        digests.append(res.stdout.split("DIGEST")[1].split())
+    assert list((tmp_path / "numba-cache").rglob("*.nbc")), "the first run wrote no cache"
+    assert digests[0] == digests[1]

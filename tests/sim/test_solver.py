@@ -192,3 +192,52 @@ def test_snapshot_restore_continues_bit_identically():
     np.testing.assert_array_equal(s.lr.x, ref)
     with pytest.raises(ValueError):
         s.restore({"lr_n": np.array(1)})
+
+
+def _settled_bed(**overrides):
+    """The excavator scene's settled bed at 0.2 scale, the bucket parked high above it."""
+    s = sim.scenes.build("excavator", scale=0.2, hr_per_lr=0, **overrides)
+    s.controller = None
+    s.bucket.set_pose([s.domain_hi[0] / 2, s.domain_hi[1] / 2, s.domain_hi[2] - 0.2], 0.0)
+    s.bucket.set_velocity([0.0, 0.0, 0.0], 0.0)
+    return s
+
+
+def test_a_resting_bed_freezes_and_rests_where_it_rests_unfrozen():
+    """Freezing skips the work of particles that would repeat their substep: the bed ends the same."""
+    frozen_bed, plain_bed = _settled_bed(), _settled_bed(rest_tolerance=0.0)
+    fractions = []
+    for _ in range(60):
+        frozen_bed.step(1)
+        plain_bed.step(1)
+        fractions.append(frozen_bed.solver.contacts.frozen[: frozen_bed.lr.n].mean())
+    assert np.median(fractions) > 0.5, fractions
+    assert plain_bed.solver.contacts.frozen[: plain_bed.lr.n].max() == 0
+    r = frozen_bed.params.radius
+    a, b = frozen_bed.lr.x, plain_bed.lr.x  # the two solvers order their particles differently
+    nearest = np.linalg.norm(a[:, None, :] - b[None, :, :], axis=2).min(axis=1)
+    assert nearest.max() < 0.05 * r
+
+
+def test_a_grain_dropped_on_a_frozen_bed_lands_on_it():
+    """Particles near a moving one thaw: a dropped particle comes to rest on the bed, not in it."""
+    s = _settled_bed()
+    for _ in range(30):
+        s.step(1)
+    assert s.solver.contacts.frozen[: s.lr.n].mean() > 0.5
+    bed = s.lr.x.copy()
+    r = s.params.radius
+    top = bed[np.argmax(bed[:, 2])]
+    s.add_particles(np.array([[top[0], top[1], top[2] + 6 * r]]))
+    for _ in range(90):
+        s.step(1)
+    x = s.lr.x
+    # the solver reorders particles: the dropped one is the one far from every place of the bed
+    far = np.linalg.norm(x[:, None, :] - bed[None, :, :], axis=2).min(axis=1)
+    k = int(np.argmax(far))
+    others = np.arange(s.lr.n) != k
+    gaps = np.linalg.norm(x[others] - x[k], axis=1) - (s.lr.radius[others] + r)
+    assert gaps.min() > -0.1 * r  # resting on the bed, not sunk into it
+    assert x[k, 2] > top[2] + 0.5 * r  # on top
+    assert np.all(far[others] < 0.5 * r)  # the bed took the landing without being stirred
+    assert np.linalg.norm(s.lr.v[k]) < s.params.sleep_speed
