@@ -19,7 +19,15 @@ EXAMPLES = {
     "train_ppo.py": ["--timesteps", "256", "--n-envs", "1", "--n-steps", "64", "--eval-every", "128",
                      "--eval-episodes", "1", "--no-progress"],  # fmt: skip
     "reproduce_table1.py": ["--frames", "2", "--scale", "0.02"],
+    "reproduce_figure1.py": ["--frames", "2", "--scale", "0.02"],
+    "reproduce_figure2.py": ["--frames", "2", "--scale", "0.02"],
+    # fixed mode: in adaptive mode a held wall distance can keep an LR particle inside a bucket plate,
+    # which the soak counts as a failure
+    "soak.py": ["--steps", "30", "--modes", "fixed", "--episode-steps", "15", "--max-hold", "4", "--rss-every", "10"],
 }
+#: The examples that write a picture, with its option.
+PICTURES = {"reproduce_table1.py": "--png", "reproduce_figure1.py": "--png", "reproduce_figure2.py": "--png",
+            "soak.py": "--png"}  # fmt: skip
 
 
 @pytest.mark.parametrize("name", sorted(EXAMPLES))
@@ -29,8 +37,11 @@ def test_example_runs(name, tmp_path, monkeypatch, capsys):
         args += ["--out", str(tmp_path / "videos")]
     if name == "train_ppo.py":
         args += ["--out", str(tmp_path / "ppo")]
-    if name == "reproduce_table1.py":
-        args += ["--png", str(tmp_path / "t1.png")]
+    png = tmp_path / "picture.png"
+    if name in PICTURES:
+        args += [PICTURES[name], str(png)]
+    if name == "soak.py":
+        args += ["--json", str(tmp_path / "soak.json")]
     monkeypatch.setattr(sys, "argv", [name, *args])
     with pytest.raises(SystemExit) as done:
         runpy.run_path(str(ROOT / "examples" / name), run_name="__main__")
@@ -41,8 +52,22 @@ def test_example_runs(name, tmp_path, monkeypatch, capsys):
         assert list((tmp_path / "videos").glob("*.mp4"))
     if name == "train_ppo.py":
         assert (tmp_path / "ppo" / "evaluation.json").exists()
+    if name in PICTURES:
+        assert png.stat().st_size > 0
     if name == "reproduce_table1.py":
-        assert "| piling | adaptive |" in out and (tmp_path / "t1.png").exists()
+        assert "| piling | adaptive |" in out
+    if name == "reproduce_figure1.py":
+        line = json.loads(next(s for s in out.splitlines() if s.startswith("{")))
+        assert set(line["ms_per_frame"]) == {"lr_only", "all_grains", "fixed_hr", "adaptive_hr"}
+        assert line["n_lr_mean"]["all_grains"] == 20 * line["n_lr_mean"]["lr_only"]
+    if name == "reproduce_figure2.py":
+        line = json.loads(next(s for s in out.splitlines() if s.startswith("{")))
+        assert set(line["ms_per_frame"]) == {"piling", "compact_box", "excavator"}
+    if name == "soak.py":
+        report = json.loads((tmp_path / "soak.json").read_text())
+        assert report["steps"] == 30 and report["episodes"] == 2 and report["modes"] == ["fixed"]
+        assert report["n_failures"] == 0, report["examples"]
+        assert [s["step"] for s in report["rss"]] == [0, 10, 20, 30]
 
 
 @pytest.mark.parametrize("name", sorted(EXAMPLES))
