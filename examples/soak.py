@@ -139,6 +139,27 @@ def box_distance(q: np.ndarray, boxes: np.ndarray) -> np.ndarray:
     return (outside + np.minimum(excess.max(axis=2), 0.0)).min(axis=1)
 
 
+def near_box_distance(x: np.ndarray, reach: np.ndarray, boxes: np.ndarray, bucket=None) -> np.ndarray:
+    """:func:`box_distance` of world points ``x`` (k, 3) to ``boxes`` (B, 6), ``inf`` for points clear of them.
+
+    The boxes are in the ``bucket``'s body frame if given (its plates), else in the world. Only
+    points within ``reach`` (k,) [m] of the boxes' bounding sphere are measured exactly; the
+    others are farther than ``reach`` from every box and get ``inf``.
+    """
+    out = np.full(x.shape[0], np.inf)
+    if boxes.shape[0] == 0:
+        return out
+    lo, hi = (boxes[:, :3] - boxes[:, 3:]).min(axis=0), (boxes[:, :3] + boxes[:, 3:]).max(axis=0)
+    centre, radius = 0.5 * (lo + hi), 0.5 * float(np.linalg.norm(hi - lo))
+    if bucket is not None:
+        centre = bucket.rotation @ centre + bucket.position
+    d2 = np.einsum("ij,ij->i", x - centre, x - centre)
+    near = np.flatnonzero(d2 < (radius + reach) ** 2)
+    q = x[near] if bucket is None else bucket.to_body(x[near])
+    out[near] = box_distance(q, boxes)
+    return out
+
+
 def geometry_failures(s, tol: float) -> list[tuple[str, dict]]:
     """Particles of simulator ``s`` too close to (or inside) the container, a bucket plate or an obstacle.
 
@@ -153,11 +174,11 @@ def geometry_failures(s, tol: float) -> list[tuple[str, dict]]:
         groups.append(("hr", s.hr.x, np.full(s.hr.n, s.hr.radius)))
     lo, hi = s.domain_lo, s.domain_hi
     for name, x, r in groups:
-        walls = np.column_stack([x[:, 0] - lo[0], hi[0] - x[:, 0], x[:, 1] - lo[1], hi[1] - x[:, 1], x[:, 2] - lo[2]])
-        clearance = {"outside_domain": np.where(np.isfinite(walls), walls, -np.inf).min(axis=1)}
+        walls = np.minimum.reduce([x[:, 0] - lo[0], hi[0] - x[:, 0], x[:, 1] - lo[1], hi[1] - x[:, 1], x[:, 2] - lo[2]])
+        clearance = {"outside_domain": np.where(np.isfinite(walls), walls, -np.inf)}
         if s.bucket is not None:
-            clearance["in_plate"] = box_distance(s.bucket.to_body(x), s.bucket.boxes)
-        clearance["in_obstacle"] = box_distance(x, s.obstacles)
+            clearance["in_plate"] = near_box_distance(x, r, s.bucket.boxes, s.bucket)
+        clearance["in_obstacle"] = near_box_distance(x, r, s.obstacles)
         for what, d in clearance.items():
             ratio = d / r
             bad = np.flatnonzero(ratio < 1.0 - tol)
