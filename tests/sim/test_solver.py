@@ -152,9 +152,10 @@ def test_no_particle_leaves_the_container_or_sinks_in_the_floor(name):
     assert s.lr.n == n0 and s.stats()["total_mass"] == m0
 
 
-@pytest.mark.parametrize("speed", [0.5, 1.0])
-def test_bucket_dragged_through_bed_leaves_no_particle_inside_a_plate(speed, plate_distance):
-    s = sim.scenes.build("excavator", scale=0.2)
+@pytest.mark.parametrize(("speed", "adaptive"), [(0.5, False), (1.0, False), (0.5, True), (1.0, True)])
+def test_bucket_dragged_through_bed_leaves_no_particle_inside_a_plate(speed, adaptive, plate_distance):
+    """Also in adaptive mode, where split children hold their parents' larger distances to the floor."""
+    s = sim.scenes.build("excavator", scale=0.2, adaptive=adaptive)
     s.controller = None
     b = s.bucket
     b.set_pose([0.15, s.domain_hi[1] / 2, 0.16], -0.2)  # clear of the wall and the floor
@@ -167,7 +168,10 @@ def test_bucket_dragged_through_bed_leaves_no_particle_inside_a_plate(speed, pla
         inside_plate += int(np.sum(phi < s.lr.radius * 0.99))
         assert np.all(s.lr.x[:, 2] - s.lr.radius >= -1e-12)
     assert inside_plate == 0
-    assert s.lr.n == n0 and s.stats()["total_mass"] == m0
+    if adaptive:  # merges and splits change the count, never the mass
+        assert s.stats()["total_mass"] == pytest.approx(m0, rel=1e-12)
+    else:
+        assert s.lr.n == n0 and s.stats()["total_mass"] == m0
     assert np.any(b.inside(s.lr.x)), "the bucket should have scooped some particles"
 
 
