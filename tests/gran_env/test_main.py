@@ -39,28 +39,27 @@ def test_video_with_the_video_extra_passes_the_check():
     assert main_job.check_video_writer() is save_video
 
 
-def test_no_video_needs_no_video_extra(monkeypatch, no_moviepy):
-    """``--out ''`` skips the check: without moviepy the run still reaches the env."""
+class ReachedTheEnv(Exception):
+    """Raised by ``gym.make`` under the ``stop_at_env`` fixture: the main job got as far as the env."""
 
-    class ReachedTheEnv(Exception):
-        pass
+
+@pytest.fixture
+def stop_at_env(monkeypatch):
+    """Make ``gym.make`` raise :class:`ReachedTheEnv`."""
 
     def reached(*args, **kwargs):
         raise ReachedTheEnv
 
     monkeypatch.setattr(gym, "make", reached)
+
+
+def test_no_video_needs_no_video_extra(stop_at_env, no_moviepy):
+    """``--out ''`` skips the check: without moviepy the run still reaches the env."""
     with pytest.raises(ReachedTheEnv):
         main_job.main(["--out", "", "--max-steps", "2"])
 
 
-def test_default_run_without_the_video_extra_writes_no_video_and_says_so(monkeypatch, no_moviepy, capsys):
-    class ReachedTheEnv(Exception):
-        pass
-
-    def reached(*args, **kwargs):
-        raise ReachedTheEnv
-
-    monkeypatch.setattr(gym, "make", reached)
+def test_default_run_without_the_video_extra_writes_no_video_and_says_so(stop_at_env, no_moviepy, capsys):
     with pytest.raises(ReachedTheEnv):
         main_job.main(["--max-steps", "2"])
     assert 'no video: the video extra is not installed (pip install "gran-env[video]")' in capsys.readouterr().out
