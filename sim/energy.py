@@ -4,7 +4,10 @@ Usage::
 
     python -m sim.energy --scene piling --frames 240 --scale 0.4
 
-The scene runs in adaptive mode. Every frame the adaptivity pass is taken out of the frame and
+The scene runs in adaptive mode without frozen particles (``rest_tolerance`` 0, see
+``sim.kernels.pbd.mark_frozen``): a pass thaws the particles around its changes, and a thawed
+resting bed resumes the slow creep that freezing stills, which the check would charge to the
+pass. Every frame the adaptivity pass is taken out of the frame and
 run by hand: the state is saved, the pass and one more substep run, the state is restored and
 the substep runs without the pass, then the run continues with the pass applied. For each frame
 whose pass merged or split something this gives the kinetic energy before and after the pass,
@@ -46,7 +49,9 @@ def run(scene: str, frames: int, *, scale: float = 1.0, seed: int = 0) -> dict:
         ``frame_ratio_max``, ``over_tolerance_frame``: energy a pass only defers shows there) and
         ``worst`` (the frame most over after the substep).
     """
-    sim = scenes.build(scene, seed=seed, scale=scale, hr_per_lr=0, adaptive=True)
+    # without frozen particles (rest_tolerance 0): a pass thaws the particles around its changes,
+    # and a thawed bed resumes the slow creep that freezing stills, which would be charged to the pass
+    sim = scenes.build(scene, seed=seed, scale=scale, hr_per_lr=0, adaptive=True, rest_tolerance=0.0)
     adaptivity = sim.adaptivity
     floor_per_particle = 0.5 * sim.params.base_mass * FLOOR_SPEED**2
     n_start = sim.state.n
