@@ -24,7 +24,8 @@ def test_env_bench_times_the_scripted_policy_and_writes_json(tmp_path, capsys):
 
 
 def test_env_bench_random_policy_and_overrides(capsys):
-    args = ["--policy", "random", "--steps", "3", "--set", "scale=0.1", "--set", "hr_per_lr=2", "--set", "adaptive=true"]
+    args = ["--policy", "random", "--steps", "3", "--set", "scale=0.1", "--set", "hr_per_lr=2",
+            "--set", "adaptive=true"]
     assert bench.main(args) == 0
     result = json.loads(capsys.readouterr().out)
     assert result["policy"] == "random" and result["adaptive"] is True
