@@ -213,8 +213,9 @@ def test_soak_of_an_adaptive_episode_keeps_every_particle_out_of_the_plates(tmp_
     pushed it into a bucket plate (0.67 of its radius from it at step 22) until the final projection
     enforced the radius only."""
     out = tmp_path / "soak.json"
-    monkeypatch.setattr(sys, "argv", ["soak.py", "--steps", "24", "--modes", "adaptive", "--seed", "1",
-                                      "--rss-every", "12", "--json", str(out)])  # fmt: skip
+    args = ["--steps", "24", "--modes", "adaptive", "--seed", "1", "--rss-every", "12", "--json", str(out),
+            "--png", str(tmp_path / "soak.png")]  # fmt: skip
+    monkeypatch.setattr(sys, "argv", ["soak.py", *args])
     with pytest.raises(SystemExit):
         runpy.run_path(str(ROOT / "examples" / "soak.py"), run_name="__main__")
     report = json.loads(out.read_text())
