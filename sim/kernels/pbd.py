@@ -184,7 +184,7 @@ def bucket_sphere(boxes, rot, trans):
 
 
 @njit(inline="always")
-def _collider_phi(slot, i, px, py, pz, ri, walls, col, pose, ball, held):
+def _collider_phi(slot, i, px, py, pz, ri, walls, col, pose, ball):
     """Distance and outward normal (phi, nx, ny, nz) of collider ``slot`` at the point; phi = inf: not near.
 
     Slots: 0-4 walls x-, x+, y-, y+ and floor; 5 obstacles; 6 bucket (``ball`` its broad phase).
@@ -201,7 +201,7 @@ def _collider_phi(slot, i, px, py, pz, ri, walls, col, pose, ball, held):
     if slot == 5:
         if col.obstacles.shape[0] == 0:
             return math.inf, 0.0, 0.0, 0.0
-        return boxes_sdf(px, py, pz, col.obstacles, max(ri, walls.held[i, 5] if held else 0.0))
+        return boxes_sdf(px, py, pz, col.obstacles, max(ri, walls.held[i, 5]))
     axis = slot // 2
     q = px if axis == 0 else (py if axis == 1 else pz)
     if slot % 2 == 0:
@@ -214,17 +214,16 @@ def _collider_phi(slot, i, px, py, pz, ri, walls, col, pose, ball, held):
 
 
 @njit(inline="always")
-def _collide_point(i, p, ri, ref, friction, first, walls, col, pose, ball, motion, mu, held):
+def _collide_point(i, p, ri, ref, friction, first, walls, col, pose, ball, motion, mu):
     """Resolve particle ``i`` at ``p`` = (px, py, pz) against the bucket, the obstacles, floor and walls.
 
     Colliders are immovable, so each contact is applied in full (not averaged with the particle
     contacts), in sequence; the container comes last and so always wins. With ``friction`` the
     slip is measured from ``ref[i]`` (relative to the bucket's ``motion`` over the substep for the
     bucket) and ``walls`` accumulates per collider slot (0-4 walls x-, x+, y-, y+ and floor;
-    5 obstacles; 6 bucket). With ``held``, ``walls.held[i, slot]`` (slots 0-5) is a held contact
-    distance (``sim.kernels.held``): where it exceeds the radius the particle keeps that far from
-    the collider; without, every collider keeps the particle one radius away. Returns the new
-    position.
+    5 obstacles; 6 bucket). ``walls.held[i, slot]`` (slots 0-5) is a held contact distance
+    (``sim.kernels.held``): where it exceeds the radius the particle keeps that far from the
+    collider. Returns the new position.
     """
     px, py, pz = p
     wall_n = walls.normal
@@ -235,7 +234,7 @@ def _collide_point(i, p, ri, ref, friction, first, walls, col, pose, ball, motio
             wall_t[i, a] = 0.0
     reach = ri
     for slot in range(6):
-        reach = max(reach, walls.held[i, slot] if held else 0.0)
+        reach = max(reach, walls.held[i, slot])
     lo = col.lo
     hi = col.hi
     # fast exit: clear of the floor and walls, and no obstacle or bucket to test
@@ -245,8 +244,8 @@ def _collide_point(i, p, ri, ref, friction, first, walls, col, pose, ball, motio
     ):  # fmt: skip
         return px, py, pz
     for slot in range(6, -1, -1):
-        phi, nx, ny, nz = _collider_phi(slot, i, px, py, pz, ri, walls, col, pose, ball, held)
-        rest = ri if slot == 6 or not held else max(ri, walls.held[i, slot])
+        phi, nx, ny, nz = _collider_phi(slot, i, px, py, pz, ri, walls, col, pose, ball)
+        rest = ri if slot == 6 else max(ri, walls.held[i, slot])
         if phi >= rest:
             continue
         depth = rest - phi
@@ -318,7 +317,7 @@ def jacobi_pass(src, ref, dst, n, radius, inv_mass, contacts, walls, col, pose, 
             continue
         cx, cy, cz = _particle_correction(i, src, ref, inv_mass, contacts, friction, mu, first)
         px, py, pz = _collide_point(i, (src[i, 0] + cx, src[i, 1] + cy, src[i, 2] + cz), radius[i], ref, friction,
-                                    first, walls, col, pose, ball, motion, mu, True)  # fmt: skip
+                                    first, walls, col, pose, ball, motion, mu)  # fmt: skip
         if stabilize:
             shifted[i, 0] += px - src[i, 0]
             shifted[i, 1] += py - src[i, 1]
@@ -352,16 +351,13 @@ def solve_iterations(iterations, pos, ref, scratch, n, radius, inv_mass, contact
 def _project_point(i, p, ri, walls, col, pose, ball):
     """Hard push-out (no friction) of particle ``i`` at ``p`` from the bucket, obstacles and container.
 
-    ``ball`` is :func:`bucket_sphere` of the bucket at ``pose``. Held collider distances
-    (``walls.held``) are not enforced here, only the radius: a held distance to the floor or a
-    wall larger than the room between it and the bucket would otherwise push the particle into a
-    plate (the solve's iterations keep the held distances). Compiled once and called, not
+    ``ball`` is :func:`bucket_sphere` of the bucket at ``pose``. Compiled once and called, not
     inlined: :func:`update_velocities` calls it twice, and each inlined copy costs compile time.
     """
     px, py, pz = p
     for _ in range(3):  # repeated while it moves: a particle in a corner touches two colliders
         qx, qy, qz = _collide_point(i, (px, py, pz), ri, walls.normal, False, False, walls, col, pose, ball, pose,
-                                    Friction(0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0), False)  # fmt: skip
+                                    Friction(0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0))  # fmt: skip
         moved = qx != px or qy != py or qz != pz
         px, py, pz = qx, qy, qz
         if not moved:
