@@ -3,16 +3,18 @@
 For each worker count N in ``--workers``:
 
 - ``rllib``: the PPO algorithm of ``examples/train_rllib.py`` with N env runners (Ray actors, one
-  env and one numba thread each). After a warm-up, all runners sample ``--steps`` env steps at
-  once (``EnvRunner.sample`` through ``algo.env_runner_group.foreach_env_runner``), once with
-  random actions (``rllib-random``) and once with the PPO policy (``rllib-policy``: observation
-  connectors and the RLModule's forward pass on every step, as in training).
+  env and one numba thread each). After a warm-up, all runners start new episodes and sample
+  ``--steps`` env steps at once (``EnvRunner.sample`` through
+  ``algo.env_runner_group.foreach_env_runner``), once with random actions (``rllib-random``) and
+  once with the PPO policy (``rllib-policy``: observation connectors and the RLModule's forward
+  pass on every step, as in training).
 - ``sb3``: ``make_vec_env(..., vec_env_cls=SubprocVecEnv)`` with N worker processes (one numba
   thread each) stepping ``--steps`` times with random actions.
 
-The rate is the env steps of all workers over the wall time of the timed part. Each figure is
-measured ``--repeats`` times and reported with the 1-minute load average before it
-(``os.getloadavg``), since other work on the machine slows it.
+The rate is the env steps of all workers over the wall time of the timed part. For each N the
+backends are built and warmed up together, then timed in turn, ``--repeats`` rounds, so that a
+change of machine load falls on all of them alike; each figure comes with the 1-minute load
+average before it (``os.getloadavg``), since other work on the machine slows it.
 
 Usage::
 
@@ -38,8 +40,13 @@ def _figure(name: str, workers: int, runs: list[tuple[int, float, float]]) -> di
             "load_1min_before": [r[2] for r in runs]}  # fmt: skip
 
 
-def time_rllib(env_id: str, env_kwargs: dict, workers: int, steps: int, warm_up: int, repeats: int) -> list[dict]:
-    """``rllib-random`` and ``rllib-policy`` figures of ``workers`` env runners (Ray must be initialised)."""
+def rllib_samplers(env_id: str, env_kwargs: dict, workers: int):
+    """``({"rllib-random": f, "rllib-policy": g}, close)`` for ``workers`` env runners (Ray must be initialised).
+
+    ``f(n)`` / ``g(n)``: every runner starts new episodes and samples ``n`` env steps, all at once
+    (random actions / the PPO policy); returns the env steps of all runners. (A runner cannot go
+    on with an episode of policy steps in random actions: RLlib 2.61 fails its episode check.)
+    """
     sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
     import train_rllib
     from ray import cloudpickle
@@ -48,30 +55,22 @@ def time_rllib(env_id: str, env_kwargs: dict, workers: int, steps: int, warm_up:
     args = train_rllib.parse_args(["--env", env_id, "--num-env-runners", str(workers), "--envs-per-runner", "1"])
     train_rllib.register(env_id)
     algo = train_rllib.build_config(args, env_kwargs).build_algo()
-    group = algo.env_runner_group
 
-    def sample(n: int, random_actions: bool) -> int:
-        counts = group.foreach_env_runner(
-            lambda r: sum(len(e) for e in r.sample(num_timesteps=n, random_actions=random_actions)),
-            local_env_runner=False)  # fmt: skip
-        return sum(counts)
+    def sampler(random_actions: bool):
+        def sample(n: int) -> int:
+            counts = algo.env_runner_group.foreach_env_runner(
+                lambda r: sum(len(e) for e in r.sample(num_timesteps=n, random_actions=random_actions,
+                                                       force_reset=True)),
+                local_env_runner=False)  # fmt: skip
+            return sum(counts)
 
-    figures = []
-    for name, random_actions in (("rllib-random", True), ("rllib-policy", False)):
-        sample(warm_up, random_actions)
-        runs = []
-        for _ in range(repeats):
-            load = os.getloadavg()[0]
-            t0 = time.perf_counter()
-            n = sample(steps, random_actions)
-            runs.append((n, time.perf_counter() - t0, load))
-        figures.append(_figure(name, workers, runs))
-    algo.stop()
-    return figures
+        return sample
+
+    return {"rllib-random": sampler(True), "rllib-policy": sampler(False)}, algo.stop
 
 
-def time_sb3(env_id: str, env_kwargs: dict, workers: int, steps: int, warm_up: int, repeats: int) -> dict:
-    """The ``sb3`` figure: a ``SubprocVecEnv`` of ``workers`` processes stepping with random actions."""
+def sb3_samplers(env_id: str, env_kwargs: dict, workers: int):
+    """``({"sb3": f}, close)``: ``f(n)`` steps a ``SubprocVecEnv`` of ``workers`` processes ``n`` times at random."""
     import numpy as np
     from stable_baselines3.common.env_util import make_vec_env
     from stable_baselines3.common.vec_env import SubprocVecEnv
@@ -87,15 +86,27 @@ def time_sb3(env_id: str, env_kwargs: dict, workers: int, steps: int, warm_up: i
             env.step(np.stack([env.action_space.sample() for _ in range(workers)]))
         return n * workers
 
-    step(warm_up)
-    runs = []
+    return {"sb3": step}, env.close
+
+
+def measure(samplers: dict, workers: int, steps: int, warm_up: int, repeats: int) -> list[dict]:
+    """Warm every sampler up, then time each in turn, ``repeats`` rounds (so a change of load hits all alike).
+
+    Raises:
+        RuntimeError: a sampler stepped fewer than ``steps * workers`` env steps.
+    """
+    for sample in samplers.values():
+        sample(warm_up)
+    runs: dict[str, list] = {name: [] for name in samplers}
     for _ in range(repeats):
-        load = os.getloadavg()[0]
-        t0 = time.perf_counter()
-        n = step(steps)
-        runs.append((n, time.perf_counter() - t0, load))
-    env.close()
-    return _figure("sb3", workers, runs)
+        for name, sample in samplers.items():
+            load = os.getloadavg()[0]
+            t0 = time.perf_counter()
+            n = sample(steps)
+            runs[name].append((n, time.perf_counter() - t0, load))
+            if n < steps * workers:  # a failed RLlib runner returns nothing (RLlib restarts it)
+                raise RuntimeError(f"{name}: {n} env steps sampled, expected {steps * workers}")
+    return [_figure(name, workers, r) for name, r in runs.items()]
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -116,19 +127,25 @@ def main(argv: list[str] | None = None) -> int:
     from sim.bench import emit_json
 
     env_kwargs = parse_overrides(args.set)
-    timing = (args.steps, args.warm_up, args.repeats)
-    figures = []
-    if args.backend in ("sb3", "both"):
-        figures += [time_sb3(args.env, env_kwargs, n, *timing) for n in args.workers]
-    if args.backend in ("rllib", "both"):
-        import ray
-
+    backends = ["sb3", "rllib"] if args.backend == "both" else [args.backend]
+    if "rllib" in backends:
         sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
         from train_rllib import connect
 
         connect(args.address)
-        for n in args.workers:
-            figures += time_rllib(args.env, env_kwargs, n, *timing)
+    figures = []
+    for n in args.workers:
+        samplers, closers = {}, []
+        for backend in backends:
+            made, close = (sb3_samplers if backend == "sb3" else rllib_samplers)(args.env, env_kwargs, n)
+            samplers.update(made)
+            closers.append(close)
+        figures += measure(samplers, n, args.steps, args.warm_up, args.repeats)
+        for close in closers:
+            close()
+    if "rllib" in backends:
+        import ray
+
         ray.shutdown()
     emit_json({"env": args.env, "env_kwargs": env_kwargs, "steps_per_worker": args.steps, "warm_up": args.warm_up,
                "cpus": os.cpu_count(), "figures": figures}, args.out)  # fmt: skip
