@@ -5,6 +5,7 @@ import pathlib
 import subprocess
 import sys
 
+import pytest
 import yaml
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
@@ -30,6 +31,7 @@ def test_zoo_hyperparams_are_those_of_the_ppo_example():
     assert {k: type(v) for k, v in params.items()} == {k: type(v) for k, v in example.items()}
 
 
+@pytest.mark.slow  # a training smoke run: the whole suite (CI) runs it
 def test_zoo_trains_ppo_from_the_hyperparams_file(tmp_path):
     """A few hundred steps on one env (hyperparams overridden small), no evaluation; the model is saved."""
     cmd = [sys.executable, "-m", "rl_zoo3.train", "--gym-packages", "gran_env", "--env", ENV_ID, "--algo", "ppo",

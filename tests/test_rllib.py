@@ -94,6 +94,7 @@ def _stop(proc: subprocess.Popen) -> None:
     proc.wait(timeout=10)
 
 
+@pytest.mark.slow  # a training smoke run: the whole suite (CI) runs it
 def test_one_ppo_iteration_on_a_cluster_steps_both_env_runners_and_saves_a_checkpoint(ray_cluster, tmp_path):
     out = tmp_path / "run"
     args = ["--address", "auto", "--num-env-runners", "2", "--envs-per-runner", "1", "--iterations", "1",
