@@ -13,6 +13,10 @@ from sim.params import SimParams, bounded_float, bounded_int, validate_fields
 #: The soil's kinetic friction coefficient as a fraction of its static one.
 KINETIC_FRICTION_RATIO = 0.75
 
+#: The text fields of :class:`ExcavationConfig` and their allowed values.
+_CHOICES = {"action_mode": ("planar", "spatial"), "heightmap_format": ("uint8", "float32"),
+            "grain_update": ("frame", "step")}  # fmt: skip
+
 PRESETS: dict[str, dict] = {
     # small and quick: for training (about 1,000 LR particles, 8 HR grains each)
     "fast": {},
@@ -39,6 +43,11 @@ class ExcavationConfig:
     """HR grains per LR particle (the heightmap is built from them)."""
     adaptive: bool = field(default=False)
     """Run the simulator in adaptive (merge / split) mode."""
+    grain_update: Literal["frame", "step"] = "frame"
+    """When the HR grains advance: after every simulator frame (``frame``, as in the paper), or once
+    per env step over all its frames (``step``: one part per frame through the LR particles'
+    mean velocities over the step, the bucket's noted path; see docs/performance.md for its
+    speed and its heightmap error)."""
     mound_height: float = bounded_float(0.3, 0.0, 1.0)
     """Largest mound height as a fraction of the mean bed depth (random per episode)."""
     friction_range: tuple[float, float] = (0.6, 0.9)
@@ -102,12 +111,10 @@ class ExcavationConfig:
             raise ValueError(
                 f"ExcavationConfig.adaptive = {self.adaptive!r} ({type(self.adaptive).__name__}); expected a bool"
             )
-        if self.action_mode not in ("planar", "spatial"):
-            raise ValueError(f"ExcavationConfig.action_mode = {self.action_mode!r}; allowed 'planar', 'spatial'")
-        if self.heightmap_format not in ("uint8", "float32"):
-            raise ValueError(
-                f"ExcavationConfig.heightmap_format = {self.heightmap_format!r}; allowed 'uint8', 'float32'"
-            )
+        for name, allowed in _CHOICES.items():
+            value = getattr(self, name)
+            if value not in allowed:
+                raise ValueError(f"ExcavationConfig.{name} = {value!r}; allowed {', '.join(map(repr, allowed))}")
         if isinstance(self.report_timings, np.bool_):
             object.__setattr__(self, "report_timings", bool(self.report_timings))
         if not isinstance(self.report_timings, bool):

@@ -191,6 +191,7 @@ class ExcavationEnv(gym.Env, EzPickle):
         site_rng = np.random.default_rng(rng.integers(2**63))
         self.sim = build_site(self.layout, params, site_rng, cfg.mound_height, cfg.hr_per_lr, self._n_lr,
                               self._start_x)  # fmt: skip
+        self.sim.grains_every_frame = cfg.grain_update == "frame"
         b = self.sim.bucket
         assert self.workspace.allows(b.position, b.pitch), "the start pose must lie in the workspace"
         self.task.reset(self.sim, self.layout, cfg)
@@ -233,6 +234,7 @@ class ExcavationEnv(gym.Env, EzPickle):
                 b.set_velocity(v, r)
                 self.sim.step(1)
                 clock.add_frame(self.sim.timings_ms)
+            clock.add_grains(self.sim.advance_grains())  # with the bucket's motion of the last frame
             b.set_velocity(np.zeros(3), 0.0)
         except sim.SimulationError:
             diverged = True
@@ -501,6 +503,12 @@ class _StepClock:
         if self.on:
             for name in sim.PHASES:
                 self.ms[name] += frame_ms[name]
+
+    def add_grains(self, ms: float) -> None:
+        """Add the time of a grain update outside the frames (:meth:`sim.Simulator.advance_grains`) [ms]."""
+        if self.on:
+            self.ms["hr_update"] += ms
+            self.ms["total"] += ms
 
     def lap(self, name: str | None) -> None:
         """Charge the time since the last lap to phase ``name`` (``None``: to no phase)."""

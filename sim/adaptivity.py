@@ -40,7 +40,16 @@ from sim.kernels.adaptivity import (
 from sim.kernels.groups import Held
 from sim.kernels.held import tighten_held, update_held, update_walls
 from sim.neighbors import NeighborGrid
-from sim.state import FIELD_SUPPORT, FLAG_ASLEEP, FLAG_MOVED, FLAG_RESTING, FLAG_SETTLE, HELD_SLOTS, ParticleState
+from sim.state import (
+    FIELD_SUPPORT,
+    FLAG_ASLEEP,
+    FLAG_GRAINS_STALE,
+    FLAG_MOVED,
+    FLAG_RESTING,
+    FLAG_SETTLE,
+    HELD_SLOTS,
+    ParticleState,
+)
 
 
 def particles_of(state: ParticleState) -> Particles:
@@ -243,9 +252,11 @@ class Adaptivity:
         if new_n < 0:
             raise SimulationError(f"splitting {k} particles would exceed the LR capacity {st.capacity} ({n} live)")
         self.status[n:new_n] = NEUTRAL
-        # the appended children take over the parent's frame-start ball (see ParticleState.r_frame)
+        # the appended children take over the parent's places (see ParticleState.x_frame, r_grains)
         st.x_frame[n:new_n] = st.x_frame[:n][heavy]
-        st.r_frame[n:new_n] = st.r_frame[:n][heavy]
+        st.x_grains[n:new_n] = st.x_grains[:n][heavy]
+        st.d_grains[n:new_n] = st.d_grains[:n][heavy]
+        st.r_grains[n:new_n] = st.r_grains[:n][heavy]
         st.calm[n:new_n] = st.calm[:n][heavy]
         st.surface[n:new_n] = np.nan  # examined afresh
         self.n_splits = new_n - n
@@ -270,12 +281,14 @@ class Adaptivity:
         self.n_merges = 0
         if not pairs:
             return None
-        # the merged row's frame-start support ball grows to hold its partner's
+        # the merged row's support ball at the grains' last update grows to hold its partner's
         first = np.flatnonzero(self.partner[:n] > np.arange(n))
         second = self.partner[first]
         seed_cells(st.x, n, self.partner[:n] >= 0, self.grid.cells(), self.seed)  # the pairs' places
-        gap = np.linalg.norm(st.x_frame[first] - st.x_frame[second], axis=1)
-        st.r_frame[first] = np.maximum(st.r_frame[first], st.r_frame[second] + gap / FIELD_SUPPORT)
+        gap = np.linalg.norm(st.x_grains[first] - st.x_grains[second], axis=1)
+        st.r_grains[first] = np.maximum(st.r_grains[first], st.r_grains[second] + gap / FIELD_SUPPORT)
+        m1, m2 = st.mass[first, None], st.mass[second, None]  # the merged particle's motion: the pair's mean
+        st.d_grains[first] = (m1 * st.d_grains[first] + m2 * st.d_grains[second]) / (m1 + m2)
         old_balls = None
         if s.hr is not None:  # the pairs' spheres, whose grains go into the merged ones
             old_balls = np.concatenate([np.column_stack([st.x[rows], st.radius[rows]]) for rows in (first, second)])
@@ -327,14 +340,14 @@ class Adaptivity:
     def _flag_changes(self, before: np.ndarray, pushed: np.ndarray) -> None:
         """Flag the changed particles moved, those near them to settle, and seed their cells for the next pass.
 
-        Grains near new or moved particles must be updated (the frame-start balls cover the places
+        Grains near new or moved particles must be updated (the balls of ``ParticleState.r_grains`` cover the places
         of the removed partners and split parents); the particles near the changes settle into them
         without gaining kinetic energy during the next frame (``sim.kernels.pbd.update_velocities``).
         """
         s = self._sim
         p, st, n = s.params, s.state, s.state.n
         changed = pushed | (st.cooldown[:n] == p.adaptive_cooldown)
-        st.flags[:n][changed] |= FLAG_MOVED
+        st.flags[:n][changed] |= FLAG_MOVED | FLAG_GRAINS_STALE
         st.flags[:n][changed] &= ~(FLAG_RESTING | FLAG_ASLEEP)  # changed particles must find their rest again
         changed &= ~self.scratch.dead[:n]
         grid = self.grid.cells()
@@ -346,6 +359,6 @@ class Adaptivity:
     def _compact(self) -> None:
         """Remove the rows merged away, moving the last live rows into their places."""
         st = self._sim.state
-        st.n = compact((st.x, st.v, st.v_held, st.x_frame), (st.mass, st.inv_mass, st.radius, st.cooldown,
-                       st.r_frame, st.calm, st.surface), st.flags, st.level, held_of(st), st.held_wall, st.n,
-                       self.removed, self.n_merges)  # fmt: skip
+        st.n = compact((st.x, st.v, st.v_held, st.x_frame, st.x_grains, st.d_grains),
+                       (st.mass, st.inv_mass, st.radius, st.cooldown, st.r_grains, st.calm, st.surface), st.flags,
+                       st.level, held_of(st), st.held_wall, st.n, self.removed, self.n_merges)  # fmt: skip

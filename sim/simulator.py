@@ -49,6 +49,9 @@ class Simulator:
         grid: the LR neighbour grid; its lists are valid while :attr:`neighbors_valid`.
         timings_ms: wall time of the last frame per phase [ms] (see :data:`PHASES`).
         controller: optional callable ``f(sim)`` run at the start of every frame (scripted bucket).
+        grains_every_frame: advance the HR grains at the end of every frame (True, the default);
+            when False they wait for :meth:`advance_grains`, which carries them over all the
+            frames since their last update in one go (the env does so once per env step).
         gravity: gravitational acceleration [m/s^2], (3,); ``(0, 0, -params.gravity)`` unless a
             caller tilts it (a tilted gravity is a tilted world).
     """
@@ -95,6 +98,8 @@ class Simulator:
         self.timings_ms = dict.fromkeys(PHASES, 0.0)
         self.hr: HRParticles | None = None
         self._hr_force = True
+        self.grains_every_frame = True
+        self._grain_lag = 0.0  # simulated time since the grains' last update [s]
         self.adaptivity = Adaptivity(self) if params.adaptive else None
 
     def enable_hr(self, per_lr: int = 20) -> HRParticles:
@@ -144,10 +149,11 @@ class Simulator:
                 raise ValueError(f"{name} must be a finite number, got {value!r}")
             if value < 0 or (value == 0 and least == "positive"):
                 raise ValueError(f"{name} must be {least}, got {value!r}")
-        controller, adaptivity = self.controller, self.adaptivity
+        controller, adaptivity, every_frame = self.controller, self.adaptivity, self.grains_every_frame
         b = self.bucket
         motion = (b.velocity.copy(), b.pitch_rate) if b is not None else None
         self.controller = self.adaptivity = None
+        self.grains_every_frame = True
         if b is not None:
             b.set_velocity((0.0, 0.0, 0.0), 0.0)
         s = self.state
@@ -160,7 +166,7 @@ class Simulator:
                 slow = np.max(np.einsum("ij,ij->i", s.v[: s.n], s.v[: s.n]), initial=0.0) < speed * speed
                 resting = resting + 1 if slow else 0
         finally:
-            self.controller, self.adaptivity = controller, adaptivity
+            self.controller, self.adaptivity, self.grains_every_frame = controller, adaptivity, every_frame
             if b is not None:
                 b.set_velocity(*motion)
         s.v[: s.n] = 0.0
@@ -211,9 +217,11 @@ class Simulator:
         s = self.state
         np.bitwise_and(s.flags[: s.n], ~FLAG_MOVED, out=s.flags[: s.n])
         s.x_frame[: s.n] = s.x[: s.n]
-        s.r_frame[: s.n] = s.radius[: s.n]
         for _ in range(p.substeps):
             t_ns += self.solver.substep(dt, self.gravity, self.bucket, self.settle_pending)
+        n = s.n  # the frame's motion, for grains that wait for advance_grains
+        np.add(s.d_grains[:n], s.x[:n], out=s.d_grains[:n])
+        np.subtract(s.d_grains[:n], s.x_frame[:n], out=s.d_grains[:n])
         if self.settle_pending:  # the particles around the last pass's changes have settled
             np.bitwise_and(s.flags[: s.n], ~FLAG_SETTLE, out=s.flags[: s.n])
             self.settle_pending = False
@@ -227,12 +235,12 @@ class Simulator:
             if self.adaptivity.apply():  # it flagged particles to settle into its changes
                 self.settle_pending = True
             t_pass = time.perf_counter() - t0
+        self._grain_lag += p.frame_dt
         t_hr = time.perf_counter()
         if self.hr is not None:
-            self.hr.update(p.frame_dt, force=self._hr_force)
-            self._hr_force = False
-            if not all_finite(self.hr.x, self.hr.n):
-                raise SimulationError(f"non-finite HR positions at frame {self.frame}")
+            self.hr.note_bucket()
+        if self.grains_every_frame:
+            self._update_grains()
         t_end = time.perf_counter()
         total = (t_end - t_start) * 1e3
         self.timings_ms["neighbor_search"] = t_ns * 1e3
@@ -240,6 +248,29 @@ class Simulator:
         self.timings_ms["adaptivity"] = t_pass * 1e3
         self.timings_ms["lr_update"] = total - t_ns * 1e3 - self.timings_ms["hr_update"]
         self.timings_ms["total"] = total
+
+    def advance_grains(self) -> float:
+        """Carry the HR grains over the frames since their last update; returns the wall time [ms].
+
+        For ``grains_every_frame = False`` (otherwise the frames keep them current and this
+        returns 0 at once). One update over the whole interval: the grains move with the LR
+        velocity field at its end, then the tether and the colliders apply as in every update.
+
+        Raises:
+            SimulationError: the grain positions became non-finite.
+        """
+        t0 = time.perf_counter()
+        self._update_grains()
+        return (time.perf_counter() - t0) * 1e3
+
+    def _update_grains(self) -> None:
+        """Advance the grains (if any) over ``_grain_lag`` and mark them current."""
+        if self.hr is not None and self._grain_lag > 0.0:
+            self.hr.update(self._grain_lag, force=self._hr_force)
+            self._hr_force = False
+            if not all_finite(self.hr.x, self.hr.n):
+                raise SimulationError(f"non-finite HR positions at frame {self.frame}")
+        self._grain_lag = 0.0
 
     def substep(self) -> float:
         """One substep of ``params.dt`` outside a frame; returns the seconds spent in the neighbour search.
@@ -328,6 +359,7 @@ class Simulator:
         if self.hr is not None:
             snap.update(self.hr.snapshot())
         snap["time"] = np.array(self.time)
+        snap["grain_lag"] = np.array(self._grain_lag)
         snap["frame"] = np.array(self.frame, dtype=np.int64)
         if self.bucket is not None:
             b = self.bucket
@@ -350,8 +382,9 @@ class Simulator:
             if b.shape != (8,) or not np.all(np.isfinite(b)):
                 raise ValueError(f"restore(): bucket must be 8 finite numbers, got shape {b.shape}")
         t = float(np.asarray(snap["time"]))
-        if not math.isfinite(t):
-            raise ValueError("restore(): time is not finite")
+        lag = float(np.asarray(snap.get("grain_lag", 0.0)))
+        if not math.isfinite(t) or not math.isfinite(lag) or lag < 0.0:
+            raise ValueError(f"restore(): time and grain_lag must be finite (grain_lag >= 0), got {t}, {lag}")
         if (self.hr is None) != ("hr_x" not in snap):
             raise ValueError("restore(): snapshot and simulator disagree on having HR grains")
         xb = np.asarray(snap.get("neighbors_x", np.zeros((0, 3))), dtype=np.float64)
@@ -370,5 +403,6 @@ class Simulator:
             self.bucket.set_pose(b[:3], float(b[3]))
             self.bucket.set_velocity(b[4:7], float(b[7]))
         self.time = t
+        self._grain_lag = lag
         self.frame = int(np.asarray(snap["frame"]))
         rng_state.decode_into(self.rng, snap)

@@ -23,7 +23,7 @@ from sim.kernels.pbd import (
 )
 from sim.neighbors import NeighborGrid
 from sim.params import SimParams
-from sim.state import FLAG_ASLEEP, FLAG_MOVED, FLAG_RESTING, FLAG_SETTLE, HELD_SLOTS, ParticleState
+from sim.state import FLAG_ASLEEP, FLAG_GRAINS_STALE, FLAG_MOVED, FLAG_RESTING, FLAG_SETTLE, HELD_SLOTS, ParticleState
 
 #: The lists are rebuilt once some particle has moved this fraction of the margin since the last
 #: build (a Verlet skin: two particles closing in each by less than half the margin stay listed).
@@ -66,8 +66,9 @@ class Solver:
                                  p.boundary_friction_kinetic, p.bucket_friction_static, p.bucket_friction_kinetic,
                                  p.relaxation)  # fmt: skip
         self._stabilize = Friction(0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0)  # contacts only, unrelaxed
-        self._rules = {settle: VelocityRule(p.max_speed, p.sleep_speed, int(FLAG_MOVED), int(settle),
-                                            int(FLAG_RESTING), int(FLAG_ASLEEP), p.rest_tolerance)
+        moved = int(FLAG_MOVED | FLAG_GRAINS_STALE)
+        self._rules = {settle: VelocityRule(p.max_speed, p.sleep_speed, moved, int(settle), int(FLAG_RESTING),
+                                            int(FLAG_ASLEEP), p.rest_tolerance)
                        for settle in (0, FLAG_SETTLE)}  # fmt: skip
         self._freeze_bits = (int(FLAG_RESTING), int(FLAG_ASLEEP), int(FLAG_SETTLE))
         self._still = BucketPose(np.eye(3), np.zeros(3))
@@ -157,9 +158,9 @@ class Solver:
             bounding_box(positions, n, lo, hi)
             self.grid.refit(lo, hi + 1e-9)
         self.grid.sort(positions, n)
-        permute_particles(self.grid.order, n, (s.x, s.x_prev, s.x_pred, s.v, s.v_held, s.x_frame, self._v_start),
-                          (s.mass, s.inv_mass, s.radius, s.cooldown, s.r_frame, s.calm, s.surface), s.flags, s.level,
-                          s.correction, self._tmp1)  # fmt: skip
+        permute_particles(self.grid.order, n, (s.x, s.x_prev, s.x_pred, s.v, s.v_held, s.x_frame, s.x_grains,
+                          s.d_grains, self._v_start), (s.mass, s.inv_mass, s.radius, s.cooldown, s.r_grains, s.calm,
+                          s.surface), s.flags, s.level, s.correction, self._tmp1)  # fmt: skip
         permute_held(self.grid.order, n, self._tmp1, self._held, s.held_wall, self._held_tmp)
         self.grid.build(positions, s.radius, n, self.margin, sorted_=True)
         self.attach_held()

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 #: Bit in :attr:`ParticleState.flags`: the particle moved during the current frame (cleared at
-#: the start of every frame). HR grains next to particles that did not move need no update.
+#: the start of every frame); the adaptivity passes look for changes around such particles.
 FLAG_MOVED = np.int32(4)
 #: Flag bit: the next substep moves the particle without changing its velocity (set by an
 #: adaptivity pass around the particles it changed; see ``sim.kernels.pbd.update_velocities``).
@@ -20,6 +20,10 @@ FLAG_SPLIT = np.int32(16)
 FLAG_RESTING = np.int32(32)
 #: Flag bit: the particle slept through its last substep (it ended it at its start position).
 FLAG_ASLEEP = np.int32(64)
+#: Flag bit: the particle moved since the HR grains' last update (set at the end of every frame
+#: from ``FLAG_MOVED``, cleared by the grains' update). Grains next to particles without it need
+#: no update.
+FLAG_GRAINS_STALE = np.int32(128)
 
 #: Support radius of an LR particle's velocity field for the HR grains, in its radii.
 FIELD_SUPPORT = 3.0
@@ -60,17 +64,22 @@ class ParticleState:
         held_dist: their rest distances [m], shape (capacity, HELD_SLOTS), float64.
         held_wall: held distances to the walls x-, x+, y-, y+, the floor and the obstacles [m],
             shape (capacity, 6), float64; 0 (or anything up to the radius) means none.
-        x_frame: positions at the start of the current frame [m], shape (capacity, 3), float64.
-        r_frame: radii at the start of the current frame [m], shape (capacity,), float64. Together
-            with ``x_frame``, the ball of radius ``FIELD_SUPPORT * r_frame`` around x_frame holds
-            the field supports of every particle this row replaced during the frame (merges and
-            splits keep it so), which tells the HR update where the LR field may have changed.
+        x_frame: positions at the start of the current frame [m], shape (capacity, 3), float64; the
+            adaptivity passes seed their search at these places of the particles that moved.
+        x_grains: positions at the HR grains' last update [m], shape (capacity, 3), float64.
+        r_grains: radii at the HR grains' last update [m], shape (capacity,), float64. Together
+            with ``x_grains``, the ball of radius ``FIELD_SUPPORT * r_grains`` around x_grains holds
+            the field supports of every particle this row replaced since that update (merges and
+            splits keep it so), which tells the grains' next update where the LR field may have changed.
+        d_grains: the particles' motion since the HR grains' last update [m], shape (capacity, 3),
+            float64: the sum of every frame's solver displacement, mass-weighted over merges and
+            inherited by split children (the field a multi-frame grain update carries grains by).
         correction: scratch positions for the Jacobi double buffer [m], shape (capacity, 3), float64;
             the solver swaps it with ``x_prev`` / ``x_pred``, so hold no references to those.
     """
 
     FIELDS = ("x", "x_prev", "x_pred", "v", "v_held", "mass", "inv_mass", "radius", "flags", "level", "cooldown",
-              "calm", "held_count", "held_row", "held_dist", "held_wall")
+              "calm", "held_count", "held_row", "held_dist", "held_wall", "d_grains")
 
     def __init__(self, capacity: int) -> None:
         if isinstance(capacity, bool) or not isinstance(capacity, (int, np.integer)) or capacity < 1:
@@ -96,7 +105,9 @@ class ParticleState:
         self.held_dist = np.zeros((capacity, HELD_SLOTS))
         self.held_wall = np.zeros((capacity, 6))
         self.x_frame = np.zeros((capacity, 3))
-        self.r_frame = np.zeros(capacity)
+        self.x_grains = np.zeros((capacity, 3))
+        self.r_grains = np.zeros(capacity)
+        self.d_grains = np.zeros((capacity, 3))
         self.correction = np.zeros((capacity, 3))
 
     def add(self, x: np.ndarray, v: np.ndarray, mass: np.ndarray, radius: np.ndarray) -> None:
@@ -144,6 +155,9 @@ class ParticleState:
         self.surface[s] = np.nan
         self.held_count[s] = 0
         self.held_wall[s] = 0.0
+        self.x_grains[s] = x
+        self.r_grains[s] = radius
+        self.d_grains[s] = 0.0
         self.n += k
 
     def snapshot(self) -> dict[str, np.ndarray]:

@@ -33,7 +33,7 @@ from sim.kernels.upsample import (
     sample_in_spheres,
 )
 from sim.neighbors import NeighborGrid
-from sim.state import FIELD_SUPPORT, FLAG_MOVED
+from sim.state import FIELD_SUPPORT, FLAG_GRAINS_STALE
 
 #: Corner signs of a box, (8, 3).
 _SIGNS = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)], dtype=np.float64)
@@ -109,6 +109,12 @@ class HRParticles:
         self._lr_x = np.zeros((3, cap))
         self._lr_v = np.zeros((3, cap))
         self._lr_r = np.zeros(cap)
+        self._v_mean = np.zeros((cap, 3))
+        # the bucket at the end of each frame since the last update: rotation (9), position,
+        # velocity, pitch rate (see note_bucket)
+        self._path = np.zeros((8, 16))
+        self._path_len = 0
+        self._now = np.zeros((1, 16))  # the bucket where it is now, in the same layout
         self._inv_r2 = np.zeros(cap)
         self._g_cell = np.zeros(self.n, dtype=np.int64)
         self._g_order = np.zeros(self.n, dtype=np.int64)
@@ -142,10 +148,13 @@ class HRParticles:
         The merges noted by :meth:`place_in_merged` since the last update come first; re-seeding
         comes next so that the advection's collider projection also covers the
         re-seeded grains. Unless ``force``, a grain whose last update changed nothing is skipped
-        while no LR particle whose field reaches it moved (its update would change nothing);
-        merges and splits carry the replaced particles' places along (``ParticleState.x_frame``,
-        ``r_frame``), and the simulator forces a full update after anything that changes the LR
-        set outside a frame (adding particles, restore).
+        while no LR particle whose field reaches it moved since the last update (its update would
+        change nothing); merges and splits carry the replaced particles' places along
+        (``ParticleState.x_grains``, ``r_grains``), and the simulator forces a full update after
+        anything that changes the LR set outside a frame (adding particles, restore). ``dt`` may
+        span several frames (:meth:`sim.Simulator.advance_grains`): the grains then move through
+        the field of the LR particles' mean velocities over it (``ParticleState.d_grains / dt``),
+        in one part per frame (``AdvectRule.parts``).
         """
         for balls in self._pending_merges:
             self._place_in_merged(balls)
@@ -164,6 +173,12 @@ class HRParticles:
             force = True
         self._advect(dt, force=force)
         self.updates += 1
+        st = self._sim.state
+        n = st.n
+        st.x_grains[:n] = st.x[:n]  # where the next update starts from
+        st.r_grains[:n] = st.radius[:n]
+        st.d_grains[:n] = 0.0
+        np.bitwise_and(st.flags[:n], ~FLAG_GRAINS_STALE, out=st.flags[:n])
 
     def _grains(self) -> Grains:
         """The grain arrays as a kernel argument group."""
@@ -176,23 +191,26 @@ class HRParticles:
         """
         s = self._sim
         st = s.state
-        field, grid = self._sort_lr()
-        lr = LRChange(st.x, st.x_frame, st.radius, st.r_frame, st.v, st.flags)
-        everything = mark_active_cells(lr, st.n, FLAG_MOVED, grid, force or project_only, self._active)
+        parts = 1 if project_only else max(1, self._path_len)
+        if parts > 1:  # the mean velocities over the frames since the last update
+            np.multiply(st.d_grains[: st.n], 1.0 / dt, out=self._v_mean[: st.n])
+        field, grid = self._sort_lr(self._v_mean if parts > 1 else st.v)
+        lr = LRChange(st.x, st.x_grains, st.radius, st.r_grains, st.v, st.flags)
+        everything = mark_active_cells(lr, st.n, FLAG_GRAINS_STALE, grid, force or project_only, self._active)
         order = self._visit_order(grid, sort=not project_only and self.updates % self.SORT_EVERY == 0,
                                   everything=everything)  # fmt: skip
-        motion = self._bucket_motion()
+        motion = self._bucket_motion(now=project_only)
         activity = Activity(self._active, self._near[0], self._near[1])
         grains = self._grains()
         if project_only:
             grains = Grains(self.x, np.zeros_like(self.v), self.lost.copy(), self.alpha, np.zeros_like(self._still))
         gravity = self._zero3 if project_only else s.gravity
-        rule = AdvectRule(dt, gravity, self.C2, self.tether, self.radius, self.REST_SPEED)
+        rule = AdvectRule(dt, parts, gravity, self.C2, self.tether, self.radius, self.REST_SPEED)
         advect(grains, self.n, field, grid, s.colliders, motion, activity, rule, order, numba.get_num_threads(),
                self._candidates)  # fmt: skip
 
-    def _sort_lr(self) -> tuple[LRField, Grid]:
-        """Fit the query grid to the LR particles, sort them into it and gather the field in that order."""
+    def _sort_lr(self, v: np.ndarray) -> tuple[LRField, Grid]:
+        """Fit the query grid to the LR particles, sort them into it, gather their field (velocities ``v``) in order."""
         st = self._sim.state
         g = self.grid
         r_max = float(st.radius[: st.n].max()) if st.n else 0.0
@@ -205,7 +223,7 @@ class HRParticles:
             g.refit(lo, hi)
         g.sort(st.x, st.n)
         field = LRField(self._lr_x, self._lr_v, self._lr_r, self._inv_r2, r_max, self.reach_cells)
-        gather_sorted(g.order, st.n, st.x, st.v, st.radius, field)
+        gather_sorted(g.order, st.n, st.x, v, st.radius, field)
         return field, g.cells()
 
     def _visit_order(self, grid: Grid, sort: bool, everything: bool) -> np.ndarray:
@@ -224,23 +242,55 @@ class HRParticles:
                 order = self._g_order
         return order
 
-    def _bucket_motion(self) -> BucketMotion:
-        """The bucket's motion; also sets the box around it where grains are always updated (it may have moved)."""
+    def note_bucket(self) -> None:
+        """Note the bucket's pose and motion at the end of a frame: the next update's parts follow this path."""
+        if self._path_len == self._path.shape[0]:
+            self._path = np.concatenate([self._path, np.zeros_like(self._path)])
+        self._pose_into(self._path[self._path_len])
+        self._path_len += 1
+
+    def _pose_into(self, row: np.ndarray) -> None:
+        """Write the bucket's rotation (9), position, velocity and pitch rate into ``row`` (16,)."""
+        b = self._sim.bucket
+        if b is None:
+            row[:9] = np.eye(3).ravel()
+            row[9:] = 0.0
+        else:
+            row[:9] = b.rotation.ravel()
+            row[9:12] = b.position
+            row[12:15] = b.velocity
+            row[15] = b.pitch_rate
+
+    def _bucket_motion(self, now: bool) -> BucketMotion:
+        """The bucket's path over the update: the frames noted since the last one (consumed), or where it is ``now``.
+
+        Also sets the box around the path where grains are always updated: the bucket's bounds at
+        every pose, padded by a frame's motion, the grain radius and 1 cm.
+        """
+        if now or self._path_len == 0:
+            self._pose_into(self._now[0])
+            path = self._now
+        else:
+            path = self._path[: self._path_len]
+            self._path_len = 0
+        k = path.shape[0]
+        c = np.ascontiguousarray  # one array layout for the kernel
+        motion = BucketMotion(c(path[:, :9]).reshape(k, 3, 3), c(path[:, 9:12]), c(path[:, 12:15]), c(path[:, 15]))
         s = self._sim
-        pose = s.bucket_pose()
         b = s.bucket
         if b is None:
             self._near[0] = np.inf
             self._near[1] = -np.inf
-            return BucketMotion(pose.rot, pose.trans, self._zero3, 0.0)
-        omega = b.pitch_rate
-        corners = b.boxes[:, None, :3] + b.boxes[:, None, 3:] * _SIGNS
-        world = corners.reshape(-1, 3) @ pose.rot.T + pose.trans
+            return motion
+        corners = b.boxes[:, None, :3] + b.boxes[:, None, 3:] * _SIGNS  # body frame, (boxes, 8, 3)
+        world = corners.reshape(-1, 3) @ motion.rot.transpose(0, 2, 1) + motion.trans[:, None, :]  # (k, corners, 3)
         dt = s.params.frame_dt
-        pad = self.radius + np.linalg.norm(b.velocity) * dt + abs(omega) * dt * (b.length + b.height) + 0.01
-        self._near[0] = world.min(axis=0) - pad
-        self._near[1] = world.max(axis=0) + pad
-        return BucketMotion(pose.rot, pose.trans, b.velocity, omega)
+        speed = np.max(np.linalg.norm(motion.vel, axis=1))
+        omega = np.max(np.abs(motion.pitch_rate))
+        pad = self.radius + speed * dt + omega * dt * (b.length + b.height) + 0.01
+        self._near[0] = world.min(axis=(0, 1)) - pad
+        self._near[1] = world.max(axis=(0, 1)) + pad
+        return motion
 
     def place_in_merged(self, balls: np.ndarray) -> None:
         """Note merged LR particles: the next :meth:`update` carries their grains into the merged spheres.
@@ -294,7 +344,8 @@ class HRParticles:
     def snapshot(self) -> dict[str, np.ndarray]:
         """Plain-array copy of the grain state."""
         return {"hr_x": self.x.copy(), "hr_v": self.v.copy(), "hr_lost": self.lost.copy(),
-                "hr_alpha": self.alpha.copy(), "hr_updates": np.array(self.updates, dtype=np.int64)}  # fmt: skip
+                "hr_alpha": self.alpha.copy(), "hr_updates": np.array(self.updates, dtype=np.int64),
+                "hr_bucket_path": self._path[: self._path_len].copy()}  # fmt: skip
 
     def restore(self, snap: dict[str, np.ndarray]) -> None:
         """Restore :meth:`snapshot` output; raises ``ValueError`` on a mismatch."""
@@ -305,7 +356,13 @@ class HRParticles:
             arr = np.asarray(snap[key])
             if arr.shape != shape or not np.all(np.isfinite(arr)):
                 raise ValueError(f"restore(): {key!r} must be finite with shape {shape}, got {arr.shape}")
+        path = np.asarray(snap.get("hr_bucket_path", np.zeros((0, 16))), dtype=np.float64)
+        if path.ndim != 2 or path.shape[1] != 16 or not np.all(np.isfinite(path)):
+            raise ValueError(f"restore(): 'hr_bucket_path' must be finite with shape (k, 16), got {path.shape}")
         self._pending_merges.clear()
+        self._path = np.zeros((max(8, len(path)), 16))
+        self._path[: len(path)] = path
+        self._path_len = len(path)
         self.x[:] = snap["hr_x"]
         self.v[:] = snap["hr_v"]
         self.lost[:] = snap["hr_lost"]

@@ -387,7 +387,7 @@ class VelocityRule(NamedTuple):
     sleep_speed: float
     """Slower particles that the bucket does not touch sleep [m/s]."""
     moved: int
-    """Flag bit set on a particle whose position changes."""
+    """Flag bits set on a particle whose position changes."""
     settle: int
     """Flag bit of particles that must not gain speed this substep (0: none)."""
     resting: int

@@ -80,16 +80,16 @@ class LRField(NamedTuple):
 
 
 class LRChange(NamedTuple):
-    """The LR particles now and at the start of the frame, which :func:`mark_active_cells` compares."""
+    """The LR particles now and at the grains' last update, which :func:`mark_active_cells` compares."""
 
     x: np.ndarray
     """Positions now [m], (>= n, 3) float64."""
-    x_frame: np.ndarray
-    """Positions at the start of the frame [m], (>= n, 3) float64."""
+    x_before: np.ndarray
+    """Positions at the grains' last update [m], (>= n, 3) float64 (``ParticleState.x_grains``)."""
     radius: np.ndarray
     """Radii now [m], (>= n,) float64."""
-    r_frame: np.ndarray
-    """Radii at the start of the frame, grown over merged or split balls (``ParticleState.r_frame``) [m], (>= n,)."""
+    r_before: np.ndarray
+    """Radii at the grains' last update, grown over merged or split balls (``ParticleState.r_grains``) [m], (>= n,)."""
     v: np.ndarray
     """Velocities [m/s], (>= n, 3) float64."""
     flags: np.ndarray
@@ -97,16 +97,19 @@ class LRChange(NamedTuple):
 
 
 class BucketMotion(NamedTuple):
-    """The bucket's pose and motion during a grain update (identity and at rest without a bucket)."""
+    """The bucket's pose and motion at the end of each of the P parts of a grain update (:attr:`AdvectRule.parts`).
+
+    Without a bucket: the identity, at rest.
+    """
 
     rot: np.ndarray
-    """Body-to-world rotation, (3, 3)."""
+    """Body-to-world rotations, (P, 3, 3)."""
     trans: np.ndarray
-    """Body origin in the world [m], (3,)."""
+    """Body origins in the world [m], (P, 3)."""
     vel: np.ndarray
-    """Velocity of the body origin [m/s], (3,)."""
-    pitch_rate: float
-    """Pitch rate [rad/s]; the pitch turns the body about +y by -pitch_rate."""
+    """Velocities of the body origin [m/s], (P, 3)."""
+    pitch_rate: np.ndarray
+    """Pitch rates [rad/s], (P,); the pitch turns the body about +y by -pitch_rate."""
 
 
 class Activity(NamedTuple):
@@ -125,6 +128,9 @@ class AdvectRule(NamedTuple):
 
     dt: float
     """Step [s]."""
+    parts: int
+    """The grains' motion (blend, move, tether, colliders) runs in this many equal parts of ``dt``
+    over the same LR field (1 for a frame; an update over several frames takes one per frame)."""
     gravity: np.ndarray
     """Gravitational acceleration [m/s^2], (3,)."""
     c2: float
@@ -285,9 +291,12 @@ def _gather_candidates(ci, cj, ck, origin, h, dims, reach, start, lr_p, lr_v, lr
 def advect(grains, m, field, grid, colliders, motion, activity, rule, order, n_workers, cand):
     """Move the first ``m`` grains by the LR velocity field for one step ``rule.dt`` [s], in place.
 
-    Per grain: the field blend (:func:`_field_sums`, :func:`_blend`), x <- x + dt v, the tether
-    (:func:`_nearest_sphere`, :func:`_tether`), the colliders (:func:`_off_bucket`, :func:`_off_boxes`,
-    :func:`_in_container`), the rest rule (:func:`_settle`), :func:`_store`. A grain whose last
+    Per grain, for each of the ``rule.parts`` parts of the step (the LR field held fixed, the
+    candidates those of the grain's cell at the part's start, the bucket where ``motion`` has it
+    at the part's end): the
+    field blend (:func:`_field_sums`, :func:`_blend`), x <- x + dt v, the tether
+    (:func:`_nearest_sphere`, :func:`_tether`), the colliders (:func:`_off_bucket`,
+    :func:`_off_boxes`, :func:`_in_container`); then the rest rule (:func:`_settle`), :func:`_store`. A grain whose last
     update was a fixed point (``still``), in a cell where ``activity.active`` is 0 and outside
     ``activity.near_lo`` .. ``near_hi``, would get the same result again: it is skipped.
 
@@ -299,33 +308,19 @@ def advect(grains, m, field, grid, colliders, motion, activity, rule, order, n_w
     threads); the result depends on neither the worker nor the order.
     """
     # the prange body sees plain arrays and scalars only (see the module docstring)
-    xh = grains.x
-    vh = grains.v
-    lost = grains.lost
-    alpha_out = grains.alpha
-    still = grains.still
-    buf = cand.values
-    buf_idx = cand.index
+    xh, vh, lost, alpha_out, still = grains
+    buf, buf_idx = cand
     lr_p, lr_v, lr_r, lr_inv_r2, r_max, reach = field
     origin, inv_h, dims, start, _ = grid
     lo, hi, obstacles, has_bucket, bucket_boxes = colliders
     b_rot, b_trans, b_vel, b_omega = motion
     active, near_lo, near_hi = activity
-    dt, gravity, c2, tether, r_hr, rest_speed = rule
-    lx = lr_p[0]
-    ly = lr_p[1]
-    lz = lr_p[2]
+    dt, parts, gravity, c2, tether, r_hr, rest_speed = rule
+    dt_part = dt / parts
     h = 1.0 / inv_h
     n_blocks = (m + GRAIN_BLOCK - 1) // GRAIN_BLOCK
     for worker in prange(n_workers):
         cb = buf[worker]
-        cx = cb[0]
-        cy = cb[1]
-        cz = cb[2]
-        cvx = cb[3]
-        cvy = cb[4]
-        cvz = cb[5]
-        cinv = cb[6]
         cidx = buf_idx[worker]
         nc = 0
         cur = -1
@@ -344,32 +339,45 @@ def advect(grains, m, field, grid, colliders, motion, activity, rule, order, n_w
                              and near_lo[2] <= pz <= near_hi[2])
                 ):  # fmt: skip
                     continue
-                if c != cur:
-                    nc = _gather_candidates(ci, cj, ck, origin, h, dims, reach, start, lr_p, lr_v, lr_inv_r2, cb, cidx)
-                    cur = c
-                wsum, wmax, sx, sy, sz, best_u = _field_sums(px, py, pz, cx, cy, cz, cvx, cvy, cvz, cinv, nc)
-                best_j, best_gap = _nearest_sphere(px, py, pz, best_u, cx, cy, cz, cinv, cidx, nc, lr_r, r_max, tether)
-                alpha, vx, vy, vz = _blend(vh, lost, i, wsum, wmax, sx, sy, sz, best_gap, c2, dt, gravity)
-                px += dt * vx
-                py += dt * vy
-                pz += dt * vz
-                px, py, pz = _tether(px, py, pz, best_j, best_gap, lx, ly, lz, lr_r, tether)
-                px, py, pz, vx, vy, vz = _off_bucket(px, py, pz, vx, vy, vz, has_bucket, bucket_boxes, b_rot, b_trans,
-                                                     b_vel, b_omega, r_hr)  # fmt: skip
-                px, py, pz, vx, vy, vz = _off_boxes(px, py, pz, vx, vy, vz, obstacles, r_hr)
-                px, py, pz, vx, vy, vz = _in_container(px, py, pz, vx, vy, vz, lo, hi, r_hr)
+                vx, vy, vz = vh[i, 0], vh[i, 1], vh[i, 2]
+                lost_i = lost[i]
+                alpha = 0.0
+                for k in range(parts):
+                    back = (parts - 1 - k) * dt_part  # the part ends this long before the update
+                    if k > 0 or back > 0.0:  # the LR particles around the grain: where it gets to moving as now
+                        ci, cj, ck = cell_coords(px + back * vx, py + back * vy, pz + back * vz, origin, inv_h, dims)
+                        c = (ci * dims[1] + cj) * dims[2] + ck
+                    if c != cur:
+                        nc = _gather_candidates(ci, cj, ck, origin, h, dims, reach, start, lr_p, lr_v, lr_inv_r2, cb,
+                                                cidx)  # fmt: skip
+                        cur = c
+                    wsum, wmax, sx, sy, sz, best_u = _field_sums(px, py, pz, back, cb, nc)
+                    best_j, best_gap = _nearest_sphere(px, py, pz, back, best_u, cb, cidx, nc, lr_r, r_max, tether)
+                    alpha, vx, vy, vz = _blend(vx, vy, vz, wsum, wmax, sx, sy, sz, best_gap, c2, dt_part, gravity)
+                    lost_i = 0.0 if wsum > 0.0 else lost_i + dt_part
+                    px += dt_part * vx
+                    py += dt_part * vy
+                    pz += dt_part * vz
+                    px, py, pz = _tether(px, py, pz, back, best_j, best_gap, lr_p, lr_v, lr_r, tether)
+                    px, py, pz, vx, vy, vz = _off_bucket(px, py, pz, vx, vy, vz, has_bucket, bucket_boxes, b_rot[k],
+                                                         b_trans[k], b_vel[k], b_omega[k], r_hr)  # fmt: skip
+                    px, py, pz, vx, vy, vz = _off_boxes(px, py, pz, vx, vy, vz, obstacles, r_hr)
+                    px, py, pz, vx, vy, vz = _in_container(px, py, pz, vx, vy, vz, lo, hi, r_hr)
+                lost[i] = lost_i
                 vx, vy, vz = _settle(vx, vy, vz, rest_speed)
                 _store(xh, vh, alpha_out, still, i, alpha, px, py, pz, vx, vy, vz)
 
 
 @njit(inline="always")
-def _field_sums(px, py, pz, cx, cy, cz, cvx, cvy, cvz, cinv, nc):
+def _field_sums(px, py, pz, back, cand, nc):
     """Weight sums of the LR field at (px, py, pz) over the first ``nc`` candidates of a cell.
 
-    The candidates are positions ``cx``, ``cy``, ``cz`` [m], velocities ``cvx``, ``cvy``, ``cvz``
-    [m/s] and 1 / r^2 ``cinv``. With u = d^2 / r_j^2 and support h_j = FIELD_SUPPORT r_j,
+    The candidates ``cand`` (7, >= nc) are rows of positions x, y, z [m], velocities x, y, z
+    [m/s] and 1 / r^2, taken where they were ``back`` [s] earlier, moving at their velocities
+    (0: where they are). With u = d^2 / r_j^2 and support h_j = FIELD_SUPPORT r_j,
     w_j = max(0, 1 - d^2 / h_j^2)^3. Returns sum w, max w, sum w v (x, y, z) and min u.
     """
+    cx, cy, cz, cvx, cvy, cvz, cinv = cand[0], cand[1], cand[2], cand[3], cand[4], cand[5], cand[6]
     wsum = 0.0
     wmax = 0.0
     sx = 0.0
@@ -377,9 +385,9 @@ def _field_sums(px, py, pz, cx, cy, cz, cvx, cvy, cvz, cinv, nc):
     sz = 0.0
     best_u = 1e30
     for q in range(nc):
-        dx = px - cx[q]
-        dy = py - cy[q]
-        dz = pz - cz[q]
+        dx = px - cx[q] + back * cvx[q]
+        dy = py - cy[q] + back * cvy[q]
+        dz = pz - cz[q] + back * cvz[q]
         u = (dx * dx + dy * dy + dz * dz) * cinv[q]
         t = max(1.0 - u * _INV_SUPPORT2, 0.0)
         w = t * t * t
@@ -393,7 +401,7 @@ def _field_sums(px, py, pz, cx, cy, cz, cvx, cvy, cvz, cinv, nc):
 
 
 @njit(inline="always")
-def _nearest_sphere(px, py, pz, best_u, cx, cy, cz, cinv, cidx, nc, lr_r, r_max, tether):
+def _nearest_sphere(px, py, pz, back, best_u, cand, cidx, nc, lr_r, r_max, tether):
     """Sorted index of the LR sphere nearest in units of its radius (-1: not looked up), and the gap [m].
 
     ``best_u`` is the least d^2 / r_j^2 over the candidates (:func:`_field_sums`); the gap is
@@ -404,10 +412,11 @@ def _nearest_sphere(px, py, pz, best_u, cx, cy, cz, cinv, cidx, nc, lr_r, r_max,
     best_j = -1
     best_gap = -1.0 if best_u < 1.0 else 1e30
     if 1.0 <= best_u < FIELD_SUPPORT2 and (math.sqrt(best_u) - 1.0) * r_max > tether:
+        cx, cy, cz, cvx, cvy, cvz, cinv = cand[0], cand[1], cand[2], cand[3], cand[4], cand[5], cand[6]
         for q in range(nc):
-            dx = px - cx[q]
-            dy = py - cy[q]
-            dz = pz - cz[q]
+            dx = px - cx[q] + back * cvx[q]
+            dy = py - cy[q] + back * cvy[q]
+            dz = pz - cz[q] + back * cvz[q]
             if (dx * dx + dy * dy + dz * dz) * cinv[q] == best_u:
                 best_j = cidx[q]
         if best_j >= 0:
@@ -416,14 +425,14 @@ def _nearest_sphere(px, py, pz, best_u, cx, cy, cz, cinv, cidx, nc, lr_r, r_max,
 
 
 @njit(inline="always")
-def _blend(vh, lost, i, wsum, wmax, sx, sy, sz, best_gap, c2, dt, gravity):
-    """Blend factor alpha and new velocity [m/s] of grain ``i``; updates its ``lost`` time [s].
+def _blend(vx, vy, vz, wsum, wmax, sx, sy, sz, best_gap, c2, dt, gravity):
+    """Blend factor alpha and new velocity [m/s] of a grain of velocity (vx, vy, vz) [m/s] after ``dt`` [s].
 
     v <- (1 - alpha) v_bar + alpha (v + dt g), v_bar = sum w v_j / sum w (the sums of
     :func:`_field_sums`). alpha = 0 inside an LR sphere (``best_gap`` < 0); outside all of them
     alpha = 1 - w_max if w_max <= C1 or w_max / sum w >= c2, else 0, so that grains inside the
-    sand volume never sink through it at rest; alpha = 1 (ballistic) without an LR neighbour,
-    whose time accumulates in ``lost`` (others reset it).
+    sand volume never sink through it at rest; alpha = 1 (ballistic) without an LR neighbour
+    (``wsum`` = 0; the caller counts that time as lost).
     """
     if wsum > 0.0:
         # inside an LR sphere the grain is carried by the field; outside all of them it
@@ -433,36 +442,38 @@ def _blend(vh, lost, i, wsum, wmax, sx, sy, sz, best_gap, c2, dt, gravity):
         else:
             alpha = 1.0 - wmax if (wmax <= C1 or wmax / wsum >= c2) else 0.0
         inv = 1.0 / wsum
-        vx = (1.0 - alpha) * sx * inv + alpha * (vh[i, 0] + dt * gravity[0])
-        vy = (1.0 - alpha) * sy * inv + alpha * (vh[i, 1] + dt * gravity[1])
-        vz = (1.0 - alpha) * sz * inv + alpha * (vh[i, 2] + dt * gravity[2])
-        lost[i] = 0.0
+        vx = (1.0 - alpha) * sx * inv + alpha * (vx + dt * gravity[0])
+        vy = (1.0 - alpha) * sy * inv + alpha * (vy + dt * gravity[1])
+        vz = (1.0 - alpha) * sz * inv + alpha * (vz + dt * gravity[2])
     else:
         alpha = 1.0
-        vx = vh[i, 0] + dt * gravity[0]
-        vy = vh[i, 1] + dt * gravity[1]
-        vz = vh[i, 2] + dt * gravity[2]
-        lost[i] += dt
+        vx = vx + dt * gravity[0]
+        vy = vy + dt * gravity[1]
+        vz = vz + dt * gravity[2]
     return alpha, vx, vy, vz
 
 
 @njit(inline="always")
-def _tether(px, py, pz, best_j, best_gap, lx, ly, lz, lr_r, tether):
+def _tether(px, py, pz, back, best_j, best_gap, lr_p, lr_v, lr_r, tether):
     """Pull (px, py, pz) back to ``tether`` [m] outside LR sphere ``best_j`` when the gap exceeds it.
 
-    ``lx``, ``ly``, ``lz`` and ``lr_r`` are the sorted LR positions and radii; the velocity is
+    ``lr_p``, ``lr_v`` (3, >= n) and ``lr_r`` are the sorted LR positions, velocities and radii;
+    the sphere is where it was ``back`` [s] earlier (as in :func:`_field_sums`). The velocity is
     left unchanged. ``best_j`` is only looked up when this may apply (:func:`_nearest_sphere`).
     """
     if best_j >= 0 and best_gap > tether:
-        dx = px - lx[best_j]
-        dy = py - ly[best_j]
-        dz = pz - lz[best_j]
+        cx = lr_p[0, best_j] - back * lr_v[0, best_j]
+        cy = lr_p[1, best_j] - back * lr_v[1, best_j]
+        cz = lr_p[2, best_j] - back * lr_v[2, best_j]
+        dx = px - cx
+        dy = py - cy
+        dz = pz - cz
         d = math.sqrt(dx * dx + dy * dy + dz * dz)
         if d > 0.0:
             s = (lr_r[best_j] + tether) / d
-            px = lx[best_j] + dx * s
-            py = ly[best_j] + dy * s
-            pz = lz[best_j] + dz * s
+            px = cx + dx * s
+            py = cy + dy * s
+            pz = cz + dz * s
     return px, py, pz
 
 
@@ -579,19 +590,19 @@ def mark_active_cells(lr, n, moved, grid, force, active):
     """Flag every grid cell where the LR velocity field may have changed since the last update.
 
     The field near LR particle j changed only if j moved (``flags & moved``) or moves (v != 0).
-    With S = FIELD_SUPPORT, its support this frame is the ball of radius S r_j around x_j, and
-    at the last update it was the ball of radius S r_frame_j around x_frame_j (which also holds
-    the balls of particles merged into j or split from it; see ``ParticleState.r_frame``).
-    Both lie in the ball of radius R = max(S r_j, S r_frame_j + |x_j - x_frame_j|)
+    With S = FIELD_SUPPORT, its support now is the ball of radius S r_j around x_j, and at the
+    last update it was the ball of radius S r_before_j around x_before_j (which also holds the
+    balls of particles merged into j or split from it; see ``ParticleState.r_grains``).
+    Both lie in the ball of radius R = max(S r_j, S r_before_j + |x_j - x_before_j|)
     around x_j; every cell whose box (unbounded on the grid's border sides, where points are
     clamped in) meets that ball is flagged. When more than 1 / ``MARK_ALL_SHARE`` of the LR
     particles move, every cell is flagged (cheaper). Serial and ordered. Returns True if every
     cell was flagged.
 
     Args:
-        lr: the LR particles now and at the frame start.
+        lr: the LR particles now and at the grains' last update.
         n: LR count.
-        moved: the flag bit of a particle that moved this frame.
+        moved: the flag bit of a particle that moved since the grains' last update.
         grid: the grid (origin, inv_h and dims are used).
         force: flag every cell.
         active: output (>= n_cells,) uint8, 1 where grains need an update.
@@ -621,16 +632,16 @@ def mark_active_cells(lr, n, moved, grid, force, active):
 
 @njit()
 def _mark_ball(lr, q, grid, active):
-    """Flag the cells that meet the ball holding LR particle q's support now and at the frame start."""
+    """Flag the cells that meet the ball holding LR particle q's support now and at the grains' last update."""
     x = lr.x
     origin = grid.origin
     inv_h = grid.inv_h
     dims = grid.dims
     h = 1.0 / inv_h
-    dx = x[q, 0] - lr.x_frame[q, 0]
-    dy = x[q, 1] - lr.x_frame[q, 1]
-    dz = x[q, 2] - lr.x_frame[q, 2]
-    reach = max(FIELD_SUPPORT * lr.radius[q], FIELD_SUPPORT * lr.r_frame[q] + math.sqrt(dx * dx + dy * dy + dz * dz))
+    dx = x[q, 0] - lr.x_before[q, 0]
+    dy = x[q, 1] - lr.x_before[q, 1]
+    dz = x[q, 2] - lr.x_before[q, 2]
+    reach = max(FIELD_SUPPORT * lr.radius[q], FIELD_SUPPORT * lr.r_before[q] + math.sqrt(dx * dx + dy * dy + dz * dz))
     reach = reach * (1.0 + 1e-9) + 1e-12  # never cut a cell the ball touches by rounding
     a0, a1 = _cell_span(x[q, 0], reach, origin[0], inv_h, dims[0])
     b0, b1 = _cell_span(x[q, 1], reach, origin[1], inv_h, dims[1])

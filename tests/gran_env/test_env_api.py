@@ -150,6 +150,8 @@ def test_config_validation_names_the_problem():
         gym.make("GranEnv/Excavate-v0", heightmap_size=10)
     with pytest.raises(ValueError, match="action_mode"):
         ExcavationConfig(action_mode="flying")
+    with pytest.raises(ValueError, match="grain_update = 'hourly'; allowed 'frame', 'step'"):
+        ExcavationConfig(grain_update="hourly")
     with pytest.raises(ValueError, match="preset"):
         gym.make("GranEnv/Excavate-v0", preset="huge")
     # merged particles are large, so the adaptive bucket keeps more clearance: a small bin cannot hold it
@@ -465,3 +467,26 @@ def test_info_is_deterministic_and_timings_are_opt_in(make_env):
     assert timings["total"] + timings["task"] + timings["observation"] <= timings["step"]
     with pytest.raises(ValueError, match="report_timings"):
         ExcavationConfig(report_timings=1)
+
+
+def test_grains_once_per_step_keep_the_lr_run_and_the_heightmap_while_the_bucket_digs_in():
+    """grain_update="step": bit-identical LR particles, heightmap within half a base radius RMS of "frame".
+
+    Over the scripted policy's approach, lowering and drag (its first 10 steps); once it curls
+    and carries a load the grains around the moving bucket differ more (docs/performance.md).
+    """
+    from gran_env.scripted import ScriptedExcavator
+
+    envs = {g: gym.make("GranEnv/Excavate-v0", grain_update=g, heightmap_format="float32") for g in ("frame", "step")}
+    for env in envs.values():
+        env.reset(seed=0)
+    policy = ScriptedExcavator(envs["frame"])
+    radius = envs["frame"].unwrapped.sim.params.radius
+    for _ in range(10):
+        action = policy.act()
+        (obs_f, *_), (obs_s, *_) = (env.step(action) for env in envs.values())
+        sims = [env.unwrapped.sim for env in envs.values()]
+        np.testing.assert_array_equal(sims[0].lr.x, sims[1].lr.x)
+        rms = float(np.sqrt(np.mean((obs_f["heightmap"] - obs_s["heightmap"]) ** 2)))
+        assert rms <= 0.5 * radius, (policy.phase, rms / radius)
+    assert policy.phase == "drag" and sims[0].bucket.position[2] < 0.5 * sims[0].domain_hi[2]

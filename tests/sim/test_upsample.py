@@ -182,30 +182,30 @@ def _local_maxima(height, mask):
 
 
 def test_field_change_marking_covers_old_and_new_support_and_nothing_far():
-    """A moved LR particle flags every cell its support reached at the frame start or reaches now."""
+    """A moved LR particle flags every cell its support reached at the grains' last update or reaches now."""
     from sim.kernels.groups import Grid
     from sim.kernels.upsample import LRChange, mark_active_cells
-    from sim.state import FIELD_SUPPORT, FLAG_MOVED
+    from sim.state import FIELD_SUPPORT, FLAG_GRAINS_STALE
 
     h = 0.05
     dims = np.array([20, 20, 20], dtype=np.int64)
     none = np.zeros(0, dtype=np.int64)  # the marking reads no sort
     grid = Grid(origin=np.zeros(3), inv_h=1 / h, dims=dims, start=none, order=none)
-    # particle 0 moved 5 cm this frame; nine others rest in a corner
+    # particle 0 moved 5 cm since the grains' last update; nine others rest in a corner
     x = np.vstack([[0.5, 0.5, 0.5], 0.1 + 0.05 * np.arange(9)[:, None] * np.array([1.0, 0.0, 0.0])])
     x[1:, 1:] = 0.1
-    x_frame = x.copy()
-    x_frame[0, 0] = 0.45
+    x_before = x.copy()
+    x_before[0, 0] = 0.45
     radius = np.full(10, 0.025)
     flags = np.zeros(10, dtype=np.int32)
-    flags[0] = FLAG_MOVED
+    flags[0] = FLAG_GRAINS_STALE
     active = np.zeros(dims.prod(), dtype=np.uint8)
-    lr = LRChange(x=x, x_frame=x_frame, radius=radius, r_frame=radius.copy(), v=np.zeros((10, 3)), flags=flags)
-    everything = mark_active_cells(lr, 10, FLAG_MOVED, grid, False, active)
+    lr = LRChange(x=x, x_before=x_before, radius=radius, r_before=radius.copy(), v=np.zeros((10, 3)), flags=flags)
+    everything = mark_active_cells(lr, 10, FLAG_GRAINS_STALE, grid, False, active)
     assert not everything
     centres = (np.stack(np.meshgrid(*[np.arange(20)] * 3, indexing="ij"), -1).reshape(-1, 3) + 0.5) * h
     support = FIELD_SUPPORT * radius[0]
-    for p in (x[0], x_frame[0]):  # every cell whose centre lies in either support ball is flagged
+    for p in (x[0], x_before[0]):  # every cell whose centre lies in either support ball is flagged
         inside = np.linalg.norm(centres - p, axis=1) < support
         assert np.all(active[inside] == 1)
     far = np.linalg.norm(centres - x[0], axis=1) > support + 0.05 + np.sqrt(3) * h
@@ -238,3 +238,44 @@ def test_grains_of_a_merged_pair_move_into_the_merged_sphere():
     np.testing.assert_allclose(after[inside], balls[t, 4:7] + (before[inside] - balls[t, :3]) * scale, atol=1e-12)
     assert np.all(np.linalg.norm(after[inside] - balls[t, 4:7], axis=1) < balls[t, 7])  # inside the merged one
     np.testing.assert_array_equal(after[~inside], before[~inside])  # the others stay
+
+
+def _rms_over_radius(a, b, radius):
+    return float(np.sqrt(np.mean((np.asarray(a, float) - np.asarray(b, float)) ** 2))) / radius
+
+
+def test_grains_advanced_once_over_several_frames_follow_the_same_lr_run():
+    """advance_grains after 6 frames: the LR run is bit-identical, the heightmap within half a base radius RMS."""
+    every, deferred = (sim.scenes.build("excavator", scale=0.1) for _ in range(2))
+    deferred.grains_every_frame = False
+    assert every.advance_grains() >= 0.0  # nothing waits: a no-op
+    bounds, shape = (0.0, 0.0, float(every.domain_hi[0]), float(every.domain_hi[1])), (48, 48)
+    errors = []
+    for _ in range(10):
+        every.step(6)
+        deferred.step(6)
+        hr_before = deferred.hr.x.copy()
+        deferred.advance_grains()
+        assert not np.array_equal(deferred.hr.x, hr_before)  # the grains moved at the update, not before
+        np.testing.assert_array_equal(deferred.lr.x, every.lr.x)
+        errors.append(_rms_over_radius(deferred.heightmap(bounds, shape), every.heightmap(bounds, shape),
+                                       every.params.radius))  # fmt: skip
+    assert max(errors) <= 0.5, errors
+
+
+def test_a_snapshot_between_grain_updates_continues_bit_identically():
+    s = sim.scenes.build("excavator", scale=0.1)
+    s.grains_every_frame = False
+    s.step(3)
+    snap = s.snapshot()
+    s.step(3)
+    s.advance_grains()
+    ref = s.hr.x.copy()
+    s.restore(snap)
+    s.step(3)
+    s.advance_grains()
+    np.testing.assert_array_equal(s.hr.x, ref)
+    bad = dict(snap)
+    bad["grain_lag"] = np.array(-1.0)
+    with pytest.raises(ValueError, match="grain_lag"):
+        s.restore(bad)
