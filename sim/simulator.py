@@ -219,9 +219,10 @@ class Simulator:
         s.x_frame[: s.n] = s.x[: s.n]
         for _ in range(p.substeps):
             t_ns += self.solver.substep(dt, self.gravity, self.bucket, self.settle_pending)
-        n = s.n  # the frame's motion, for grains that wait for advance_grains
-        np.add(s.d_grains[:n], s.x[:n], out=s.d_grains[:n])
-        np.subtract(s.d_grains[:n], s.x_frame[:n], out=s.d_grains[:n])
+        if self.hr is not None and not self.grains_every_frame:  # the frame's motion, for advance_grains
+            n = s.n
+            np.add(s.d_grains[:n], s.x[:n], out=s.d_grains[:n])
+            np.subtract(s.d_grains[:n], s.x_frame[:n], out=s.d_grains[:n])
         if self.settle_pending:  # the particles around the last pass's changes have settled
             np.bitwise_and(s.flags[: s.n], ~FLAG_SETTLE, out=s.flags[: s.n])
             self.settle_pending = False

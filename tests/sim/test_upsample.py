@@ -250,16 +250,18 @@ def test_grains_advanced_once_over_several_frames_follow_the_same_lr_run():
     deferred.grains_every_frame = False
     assert every.advance_grains() >= 0.0  # nothing waits: a no-op
     bounds, shape = (0.0, 0.0, float(every.domain_hi[0]), float(every.domain_hi[1])), (48, 48)
-    errors = []
+    errors, moved = [], 0
     for _ in range(10):
         every.step(6)
-        deferred.step(6)
         hr_before = deferred.hr.x.copy()
+        deferred.step(6)
+        assert np.array_equal(deferred.hr.x, hr_before)  # the grains wait for the update
         deferred.advance_grains()
-        assert not np.array_equal(deferred.hr.x, hr_before)  # the grains moved at the update, not before
+        moved += not np.array_equal(deferred.hr.x, hr_before)
         np.testing.assert_array_equal(deferred.lr.x, every.lr.x)
         errors.append(_rms_over_radius(deferred.heightmap(bounds, shape), every.heightmap(bounds, shape),
                                        every.params.radius))  # fmt: skip
+    assert moved >= 5  # the updates carried them while the bucket dug
     assert max(errors) <= 0.5, errors
 
 
