@@ -348,14 +348,10 @@ def solve_iterations(iterations, pos, ref, scratch, n, radius, inv_mass, contact
 
 
 @njit()
-def _project_point(i, p, ri, walls, col, pose, ball):
-    """Hard push-out (no friction) of particle ``i`` at ``p`` from the bucket, obstacles and container.
-
-    ``ball`` is :func:`bucket_sphere` of the bucket at ``pose``. Compiled once and called, not
-    inlined: :func:`update_velocities` calls it twice, and each inlined copy costs compile time.
-    """
+def _push_out(i, p, ri, walls, col, pose, ball):
+    """:func:`_collide_point` without friction, repeated while it moves (a particle in a corner touches two colliders)."""
     px, py, pz = p
-    for _ in range(3):  # repeated while it moves: a particle in a corner touches two colliders
+    for _ in range(3):
         qx, qy, qz = _collide_point(i, (px, py, pz), ri, walls.normal, False, False, walls, col, pose, ball, pose,
                                     Friction(0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0))  # fmt: skip
         moved = qx != px or qy != py or qz != pz
@@ -365,11 +361,45 @@ def _project_point(i, p, ri, walls, col, pose, ball):
     return px, py, pz
 
 
+#: A particle closer to the bucket than its radius times (1 - BUCKET_YIELD) after the push-out
+#: has been pressed into a plate by a held collider distance (:func:`_project_point`).
+BUCKET_YIELD = 1e-9
+
+
+@njit()
+def _project_point(i, p, ri, walls, col, pose, ball):
+    """Hard push-out (no friction) of particle ``i`` at ``p`` from the bucket, obstacles and container.
+
+    ``ball`` is :func:`bucket_sphere` of the bucket at ``pose``. The container comes last, so
+    a held distance to the floor, a wall or an obstacle (``walls.held[i]``, larger than the
+    radius) can press the particle back into a bucket plate; then the bucket wins: the particle
+    is pushed out of the plate and those held distances shrink to where it now is (as a held
+    contact that is pushed closer holds at the new distance), or end when that is within the
+    radius. Compiled once and called, not inlined: :func:`update_velocities` calls it twice,
+    and each inlined copy costs compile time.
+    """
+    px, py, pz = _push_out(i, p, ri, walls, col, pose, ball)
+    phi, nx, ny, nz = _collider_phi(6, i, px, py, pz, ri, walls, col, pose, ball)
+    if phi >= ri * (1.0 - BUCKET_YIELD):
+        return px, py, pz
+    depth = ri - phi
+    px += depth * nx
+    py += depth * ny
+    pz += depth * nz
+    for slot in range(6):
+        if walls.held[i, slot] > ri:
+            d, _, _, _ = _collider_phi(slot, i, px, py, pz, ri, walls, col, pose, ball)
+            if d < walls.held[i, slot]:
+                walls.held[i, slot] = d if d > ri else 0.0
+    return _push_out(i, (px, py, pz), ri, walls, col, pose, ball)
+
+
 @pnjit()
 def project_colliders(pos, n, radius, walls, col, pose):
     """Hard push-out (no friction) of every particle from the :class:`~sim.kernels.groups.Colliders`.
 
-    ``pos`` (>= n, 3) [m] is updated in place; ``pose`` is the bucket's; ``walls.held`` is read.
+    ``pos`` (>= n, 3) [m] is updated in place; ``pose`` is the bucket's; ``walls.held`` yields to the bucket
+    (see :func:`_project_point`).
     """
     ball = bucket_sphere(col.bucket_boxes, pose.rot, pose.trans)
     for i in prange(n):

@@ -281,14 +281,14 @@ def test_rgb_render_and_record_video(tmp_path):
     assert frame.std() > 5  # a picture, not a blank
     env.close()
     env = gym.wrappers.RecordVideo(gym.make("GranEnv/Excavate-v0", render_mode="rgb_array", max_episode_steps=8),
-                                   str(tmp_path), episode_trigger=lambda k: True, disable_logger=True)  # fmt: skip
+                                   str(tmp_path / "videos"), episode_trigger=lambda k: True, disable_logger=True)  # fmt: skip
     env.reset(seed=0)
     done = False
     while not done:
         *_, term, trunc, _ = env.step(env.action_space.sample())
         done = term or trunc
     env.close()
-    assert list(tmp_path.glob("*.mp4"))
+    assert list((tmp_path / "videos").glob("*.mp4"))
 
 
 def test_close_is_idempotent_and_render_without_mode_warns(make_env):

@@ -1,6 +1,7 @@
 """Held contacts (sim.kernels.held): symmetric bookkeeping, opening overlaps, ending gaps."""
 
 import numpy as np
+import pytest
 
 from sim.kernels.groups import Held
 from sim.kernels.held import forget_held, hold, permute_held, update_held
@@ -134,3 +135,21 @@ def test_permute_held_keeps_every_pair_with_the_same_particles():
             a, b = ident[p], ident[q]
             after.add((min(a, b), max(a, b), dist[p, s]))
     assert after == before
+
+
+def test_a_held_floor_distance_yields_to_a_bucket_plate_pressing_down():
+    """The final push-out puts the particle a radius from the plate, not back into it by its held floor distance."""
+    from sim.kernels.groups import BucketPose, Colliders, WallContacts
+    from sim.kernels.pbd import project_colliders
+
+    r, held_floor = 0.03, 0.12
+    plate = np.array([[0.0, 0.0, 0.0, 0.2, 0.2, 0.01]])  # body frame: a horizontal plate 2 cm thick
+    col = Colliders(np.zeros(3), np.ones(3), np.zeros((0, 6)), True, plate)
+    pose = BucketPose(np.eye(3), np.array([0.5, 0.5, 0.15]))  # plate bottom at z = 0.14
+    walls = WallContacts(np.zeros((2, 6)), np.zeros((2, 7)), np.zeros((2, 7)))
+    walls.held[:, 4] = held_floor
+    x = np.array([[0.5, 0.5, 0.10], [0.9, 0.9, 0.10]])  # under the plate; clear of it
+    project_colliders(x, 2, np.full(2, r), walls, col, pose)
+    assert x[0, 2] == pytest.approx(0.14 - r, abs=1e-12)  # out of the plate, below it
+    assert walls.held[0, 4] == pytest.approx(0.14 - r, abs=1e-12)  # the hold shrank to where it is
+    assert x[1, 2] == pytest.approx(held_floor) and walls.held[1, 4] == held_floor  # no plate: the hold stands
