@@ -349,7 +349,7 @@ def solve_iterations(iterations, pos, ref, scratch, n, radius, inv_mass, contact
 
 @njit()
 def _push_out(i, p, ri, walls, col, pose, ball):
-    """:func:`_collide_point` without friction, repeated while it moves (a particle in a corner touches two colliders)."""
+    """:func:`_collide_point` without friction, repeated while it moves (a corner touches two colliders)."""
     px, py, pz = p
     for _ in range(3):
         qx, qy, qz = _collide_point(i, (px, py, pz), ri, walls.normal, False, False, walls, col, pose, ball, pose,

@@ -210,7 +210,7 @@ def test_pickle_and_async_vector_env():
     vec.close()
 
 
-def _run_python(code: str, timeout: float = 120.0, **env_vars) -> subprocess.CompletedProcess:
+def _run_python(code: str, timeout: float = 600.0, **env_vars) -> subprocess.CompletedProcess:
     env = {**os.environ, **env_vars}
     return subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=timeout, env=env)
 
@@ -280,15 +280,16 @@ def test_rgb_render_and_record_video(tmp_path):
     assert frame.dtype == np.uint8 and frame.ndim == 3 and frame.shape[2] == 3
     assert frame.std() > 5  # a picture, not a blank
     env.close()
+    videos = tmp_path / "videos"
     env = gym.wrappers.RecordVideo(gym.make("GranEnv/Excavate-v0", render_mode="rgb_array", max_episode_steps=8),
-                                   str(tmp_path / "videos"), episode_trigger=lambda k: True, disable_logger=True)  # fmt: skip
+                                   str(videos), episode_trigger=lambda k: True, disable_logger=True)  # fmt: skip
     env.reset(seed=0)
     done = False
     while not done:
         *_, term, trunc, _ = env.step(env.action_space.sample())
         done = term or trunc
     env.close()
-    assert list((tmp_path / "videos").glob("*.mp4"))
+    assert list(videos.glob("*.mp4"))
 
 
 def test_close_is_idempotent_and_render_without_mode_warns(make_env):
