@@ -43,6 +43,10 @@ class ExcavationConfig:
     """HR grains per LR particle (the heightmap is built from them)."""
     adaptive: bool = field(default=False)
     """Run the simulator in adaptive (merge / split) mode."""
+    adaptive_max_mass: float = bounded_float(16.0, 1.0, 64.0)
+    """Heaviest merged LR particle, in base masses (``SimParams.adaptive_max_mass``); with
+    ``adaptive`` it sets the bucket's clearance from the floor, walls and divider (one diameter
+    of the largest particle, plus 5 mm)."""
     grain_update: Literal["frame", "step"] = "frame"
     """When the HR grains advance: after every simulator frame (``frame``, as in the paper), or once
     per env step over all its frames (``step``: one part per frame through the LR particles'
@@ -151,7 +155,7 @@ class ExcavationConfig:
         """
         return SimParams(frame_dt=self.frame_dt, substeps=self.substeps, friction_static=friction_static,
                          friction_kinetic=KINETIC_FRICTION_RATIO * friction_static, density=density,
-                         adaptive=self.adaptive)  # fmt: skip
+                         adaptive=self.adaptive, adaptive_max_mass=self.adaptive_max_mass)  # fmt: skip
 
     @classmethod
     def from_dict(cls, values: dict | None = None, preset: str | None = None) -> ExcavationConfig:

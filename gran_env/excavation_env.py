@@ -137,8 +137,8 @@ class ExcavationEnv(gym.Env, EzPickle):
         self.layout = Layout.for_scale(cfg.scale)
         # plates keep one largest-particle diameter (plus 5 mm) from the floor, walls and divider,
         # so no particle can be squeezed between the bucket and a fixed collider (episodes keep the
-        # default radius and merge limit)
-        r_max = sim.SimParams(adaptive=cfg.adaptive).max_radius
+        # default radius)
+        r_max = sim.SimParams(adaptive=cfg.adaptive, adaptive_max_mass=cfg.adaptive_max_mass).max_radius
         self.workspace = Workspace(self.layout, clearance=2.0 * r_max + 0.005)
         self._start_x = self.workspace.clearance + self.layout.bucket[3] + 0.02
         _, bucket_width, _, thickness = self.layout.bucket
