@@ -15,7 +15,7 @@ markdown table of the frame times, and saves the picture of the last frame.
 
 Usage::
 
-    python examples/reproduce_figure1.py --scale 1.0 --frames 300 --png docs/figure1.png
+    python examples/reproduce_figure1.py --scale 1.0 --frames 180 --png docs/figure1.png
 """
 
 from __future__ import annotations

@@ -17,7 +17,7 @@ import sys
 
 #: Subcommand name -> (module whose ``main(argv)`` runs it, one-line summary).
 COMMANDS: dict[str, tuple[str, str]] = {
-    "demo": ("gran_env.__main__", "run the scripted excavator for one episode and write an MP4 of it"),
+    "demo": ("gran_env.__main__", "run the scripted excavator for one episode (with the video extra, an MP4 of it)"),
     "bench": ("gran_env.bench", "time env steps under the scripted or random policy, report them as JSON"),
 }
 

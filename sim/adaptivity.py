@@ -14,6 +14,8 @@ inside the fixed capacity of the particle state.
 
 from __future__ import annotations
 
+import weakref
+
 import numpy as np
 
 from sim.errors import SimulationError
@@ -83,7 +85,7 @@ class Adaptivity:
 
     def __init__(self, sim) -> None:
         p = sim.params
-        self._sim = sim
+        self._sim = weakref.proxy(sim)  # the simulator owns this object: no cycle keeps either alive
         cap = sim.state.capacity
         self.reach = 3.0  # classification neighbourhood, in each particle's radii
         self.grid = NeighborGrid(sim.domain_lo, sim.domain_hi, self.reach * p.radius, cap, 8)

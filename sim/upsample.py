@@ -7,6 +7,8 @@ and never changes, also when adaptivity merges or splits LR particles.
 
 from __future__ import annotations
 
+import weakref
+
 import numba
 import numpy as np
 
@@ -79,7 +81,7 @@ class HRParticles:
         if isinstance(per_lr, bool) or not isinstance(per_lr, (int, np.integer)) or per_lr < 1:
             raise ValueError(f"per_lr must be a positive int, got {per_lr!r}")
         lr = sim.lr
-        self._sim = sim
+        self._sim = weakref.proxy(sim)  # the simulator owns this object: no cycle keeps either alive
         self.per_lr = int(per_lr)
         self.n = lr.n * self.per_lr
         self.radius = sim.params.radius * self.per_lr ** (-1.0 / 3.0)

@@ -503,3 +503,23 @@ def test_grains_once_per_step_keep_the_lr_run_and_the_heightmap_while_the_bucket
         rms = float(np.sqrt(np.mean((obs_f["heightmap"] - obs_s["heightmap"]) ** 2)))
         assert rms <= 0.5 * radius, (policy.phase, rms / radius)
     assert policy.phase == "drag" and sims[0].bucket.position[2] < 0.5 * sims[0].domain_hi[2]
+
+
+@pytest.mark.parametrize("adaptive", [False, True])
+def test_reset_frees_the_old_simulator_without_the_garbage_collector(adaptive):
+    """No reference cycle keeps a simulator alive (it would hold its arrays until a full collection, and grow RSS)."""
+    import gc
+    import weakref
+
+    env = gym.make("GranEnv/Excavate-v0", adaptive=adaptive)
+    env.reset(seed=0)
+    env.step(env.action_space.sample())
+    old = weakref.ref(env.unwrapped.sim)
+    gc.disable()
+    try:
+        env.reset(seed=1)
+        assert old() is None, "the replaced simulator is only freed by the cyclic garbage collector"
+    finally:
+        gc.enable()
+    env.step(env.action_space.sample())  # the new simulator works
+    env.close()
