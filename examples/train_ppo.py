@@ -20,7 +20,8 @@ import numpy as np
 
 ENV_ID = "GranEnv/Excavate-v0"
 
-#: PPO settings of a run (``--n-steps`` sets ``n_steps``); ``hyperparams/ppo.yml`` gives RL Zoo the same.
+#: PPO settings of a run (``--n-steps`` sets ``n_steps``; ``batch_size`` shrinks to a smaller rollout);
+#: ``hyperparams/ppo.yml`` gives RL Zoo the same.
 PPO_HYPERPARAMS = {"n_steps": 256, "batch_size": 128, "n_epochs": 5, "learning_rate": 3e-4, "gamma": 0.99,
                    "gae_lambda": 0.95, "ent_coef": 0.005, "clip_range": 0.2}  # fmt: skip
 
@@ -209,7 +210,10 @@ def main(argv: list[str] | None = None) -> int:
     eval_env = make_vec_env(env_id, n_envs=1, seed=args.seed + 10_000, vec_env_cls=vec_cls, vec_env_kwargs=vec_kwargs,
                             env_kwargs=worker_kwargs)  # fmt: skip
     tensorboard = str(out / "tb") if importlib.util.find_spec("tensorboard") else None
-    hyperparams = {**PPO_HYPERPARAMS, "n_steps": args.n_steps}
+    # a minibatch no larger than the rollout (n_steps x n_envs), which SB3 otherwise truncates with a warning
+    rollout = args.n_steps * args.n_envs
+    hyperparams = {**PPO_HYPERPARAMS, "n_steps": args.n_steps,
+                   "batch_size": min(PPO_HYPERPARAMS["batch_size"], rollout)}  # fmt: skip
     model = PPO("MultiInputPolicy", env, **hyperparams, seed=args.seed, verbose=0, tensorboard_log=tensorboard)
     every = max(args.eval_every // args.n_envs, 1)
     callbacks = [
