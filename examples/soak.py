@@ -1,7 +1,7 @@
 """Soak run of ``GranEnv/Excavate-v0``: many env steps of random and bang-bang actions, checked at every step.
 
-Not a CI test: the default 100,000 steps take some 20-30 minutes on an idle 2-core machine (2,000
-steps took 107 s on one numba thread with other jobs running). Episodes run back to
+Not a CI test: the default 100,000 steps took 44 minutes on one numba thread of a 2-core machine
+(docs/environment.md has that run's figures). Episodes run back to
 back, each reset with its own seed (``--seed``, ``--seed`` + 1, ...), alternating the env's
 fixed and adaptive modes (``--modes``). Actions come in segments of 1 to ``--max-hold`` steps,
 alternately uniform random (a new draw every step) and bang-bang (every component at its low or
