@@ -379,6 +379,11 @@ def _project_point(i, p, ri, walls, col, pose, ball):
     and each inlined copy costs compile time.
     """
     px, py, pz = _push_out(i, p, ri, walls, col, pose, ball)
+    holds = False
+    for slot in range(6):
+        holds = holds or walls.held[i, slot] > ri
+    if not holds:  # only a held distance can press it back; a particle squeezed by radii stays as pushed
+        return px, py, pz
     phi, nx, ny, nz = _collider_phi(6, i, px, py, pz, ri, walls, col, pose, ball)
     if phi >= ri * (1.0 - BUCKET_YIELD):
         return px, py, pz
