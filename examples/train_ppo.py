@@ -1,4 +1,4 @@
-"""Train PPO (stable-baselines3, ``MultiInputPolicy``) on ``GranEnv/Excavate-v0``.
+"""Train PPO (stable-baselines3, ``MultiInputPolicy``) on a gran-env task (``--env-id``, default ``GranEnv/Excavate-v0``).
 
 Vector envs in worker processes (one numba thread each), a progress bar, periodic evaluation,
 checkpoints, TensorBoard logs when tensorboard is installed, and a learning-curve PNG. At the
@@ -7,6 +7,7 @@ end the policy is evaluated on seeded episodes and the result is written as JSON
 Usage::
 
     python examples/train_ppo.py --timesteps 100000 --n-envs 2 --out runs/ppo
+    python examples/train_ppo.py --env-id GranEnv/Level-v0 --out runs/level
 """
 
 from __future__ import annotations
@@ -25,8 +26,6 @@ ENV_ID = "GranEnv/Excavate-v0"
 PPO_HYPERPARAMS = {"n_steps": 256, "batch_size": 128, "n_epochs": 5, "learning_rate": 3e-4, "gamma": 0.99,
                    "gae_lambda": 0.95, "ent_coef": 0.005, "clip_range": 0.2}  # fmt: skip
 
-#: The ``info`` entries of an episode's last step that the evaluation ``Monitor`` keeps.
-EPISODE_INFO = ("mass_dumped", "mass_spilled", "success")
 
 
 def env_kwargs(args: argparse.Namespace) -> dict:
@@ -53,16 +52,16 @@ class RandomPolicy:
 
 
 class ScriptedPolicy:
-    """``gran_env.scripted.ScriptedExcavator`` on ``env`` behind stable-baselines3's ``predict``.
+    """The task's scripted baseline (``gran_env.scripted.policy_for``) on ``env`` behind stable-baselines3's ``predict``.
 
     For a vector env of that one env: the controller reads the env's state, not ``observation``,
     and starts over where ``episode_start`` is set.
     """
 
     def __init__(self, env) -> None:
-        from gran_env.scripted import ScriptedExcavator
+        from gran_env.scripted import policy_for
 
-        self.controller = ScriptedExcavator(env)
+        self.controller = policy_for(env)
 
     def predict(self, observation, state=None, episode_start=None, deterministic=True):
         """The controller's next action as a batch of one."""
@@ -72,12 +71,13 @@ class ScriptedPolicy:
 
 
 def evaluate(make_policy, episodes: int, seed0: int = 1000, env_kwargs: dict | None = None,
-             deterministic: bool = True) -> dict:  # fmt: skip
-    """Mean dumped and spilled mass, success rate, return and length of a policy on seeded episodes.
+             deterministic: bool = True, env_id: str = ENV_ID) -> dict:  # fmt: skip
+    """Success rate, mean return and length, and the mean of the task's episode measures, of a policy on seeded episodes.
 
     ``make_policy(env)`` returns the policy (anything with stable-baselines3's ``predict``) for the
-    evaluation env, ``GranEnv/Excavate-v0`` made with ``env_kwargs`` inside
-    ``Monitor(info_keywords=EPISODE_INFO)`` and a ``DummyVecEnv``. Episode ``k`` is one
+    evaluation env, ``env_id`` made with ``env_kwargs`` inside a ``Monitor`` keeping the task's
+    ``episode_keys`` (``mean_<key>`` in the result; the dump task's: ``mean_mass_dumped``,
+    ``mean_mass_spilled`` [kg]) and a ``DummyVecEnv``. Episode ``k`` is one
     ``evaluate_policy`` run after ``VecEnv.seed(seed0 + k)``: its reset draws the episode from seed
     ``seed0 + k``, and the action space is seeded with it too. The returns and lengths are the
     Monitor's, the masses (kg) and success its episode record. ``deterministic`` goes to ``predict``.
@@ -89,7 +89,9 @@ def evaluate(make_policy, episodes: int, seed0: int = 1000, env_kwargs: dict | N
 
     import gran_env  # noqa: F401
 
-    monitor = Monitor(gym.make(ENV_ID, **(env_kwargs or {})), info_keywords=EPISODE_INFO)
+    env = gym.make(env_id, **(env_kwargs or {}))
+    keys = env.unwrapped.task.episode_keys
+    monitor = Monitor(env, info_keywords=keys)
     vec_env = DummyVecEnv([lambda: monitor])
     policy = make_policy(monitor)
     records = []
@@ -107,13 +109,13 @@ def evaluate(make_policy, episodes: int, seed0: int = 1000, env_kwargs: dict | N
     def mean(values) -> float:
         return float(np.mean(values))
 
-    return {"episodes": episodes, "mean_dumped_kg": mean([r["mass_dumped"] for r in records]),
-            "mean_spilled_kg": mean([r["mass_spilled"] for r in records]),
-            "success_rate": mean([r["success"] for r in records]), "mean_return": mean(monitor.get_episode_rewards()),
-            "mean_steps": mean(monitor.get_episode_lengths())}  # fmt: skip
+    result = {"episodes": episodes, "success_rate": mean([r["success"] for r in records]),
+              "mean_return": mean(monitor.get_episode_rewards()), "mean_steps": mean(monitor.get_episode_lengths())}  # fmt: skip
+    result.update({f"mean_{k}": mean([r[k] for r in records]) for k in keys if k != "success"})
+    return result
 
 
-def learning_curve(monitor_dir: pathlib.Path, png: pathlib.Path, window: int = 100) -> None:
+def learning_curve(monitor_dir: pathlib.Path, png: pathlib.Path, window: int = 100, env_id: str = ENV_ID) -> None:
     """Plot episode return against environment steps from the Monitor logs in ``monitor_dir``.
 
     stable-baselines3's ``results_plotter`` reads the logs (``load_results``, ``ts2xy``) and gives the
@@ -137,7 +139,7 @@ def learning_curve(monitor_dir: pathlib.Path, png: pathlib.Path, window: int = 1
     ax.plot(mean_steps, mean_returns, "-", label=f"mean of the last {window} episodes")
     ax.set_xlabel("environment steps")
     ax.set_ylabel("return")
-    ax.set_title(f"PPO on {ENV_ID}")
+    ax.set_title(f"PPO on {env_id}")
     ax.legend()
     fig.tight_layout()
     fig.savefig(png)
@@ -145,10 +147,10 @@ def learning_curve(monitor_dir: pathlib.Path, png: pathlib.Path, window: int = 1
 
 
 def evaluate_against_baselines(model, episodes: int, out: pathlib.Path, extra: dict | None = None,
-                               env_kwargs: dict | None = None) -> dict:  # fmt: skip
-    """Evaluate a PPO model (or a saved one's path), the random policy and the scripted excavator.
+                               env_kwargs: dict | None = None, env_id: str = ENV_ID) -> dict:  # fmt: skip
+    """Evaluate a PPO model (or a saved one's path), the random policy and the task's scripted baseline.
 
-    All run on the same seeded episodes (:func:`evaluate`) of envs made with ``env_kwargs``; the PPO
+    All run on the same seeded episodes (:func:`evaluate`) of ``env_id`` made with ``env_kwargs``; the PPO
     policy both deterministic and sampled. The result (with ``env_kwargs``) is printed and written
     to ``out/evaluation.json``.
     """
@@ -157,12 +159,12 @@ def evaluate_against_baselines(model, episodes: int, out: pathlib.Path, extra: d
     if not isinstance(model, PPO):
         model = PPO.load(model, device="cpu")
     kw = dict(env_kwargs or {})
-    result = {**(extra or {}), "env_kwargs": kw}
+    result = {**(extra or {}), "env_id": env_id, "env_kwargs": kw}
     result.update({
-        "ppo_deterministic": evaluate(lambda env: model, episodes, env_kwargs=kw, deterministic=True),
-        "ppo_stochastic": evaluate(lambda env: model, episodes, env_kwargs=kw, deterministic=False),
-        "random": evaluate(RandomPolicy, episodes, env_kwargs=kw),
-        "scripted": evaluate(ScriptedPolicy, episodes, env_kwargs=kw),
+        "ppo_deterministic": evaluate(lambda env: model, episodes, env_kwargs=kw, deterministic=True, env_id=env_id),
+        "ppo_stochastic": evaluate(lambda env: model, episodes, env_kwargs=kw, deterministic=False, env_id=env_id),
+        "random": evaluate(RandomPolicy, episodes, env_kwargs=kw, env_id=env_id),
+        "scripted": evaluate(ScriptedPolicy, episodes, env_kwargs=kw, env_id=env_id),
     })  # fmt: skip
     print(json.dumps(result, indent=2))
     out.mkdir(parents=True, exist_ok=True)
@@ -173,6 +175,7 @@ def evaluate_against_baselines(model, episodes: int, out: pathlib.Path, extra: d
 def main(argv: list[str] | None = None) -> int:
     """Command-line entry point."""
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--env-id", default=ENV_ID, help="a registered gran-env id (gran_env.ENV_IDS)")
     ap.add_argument("--timesteps", type=int, default=100_000)
     ap.add_argument("--n-envs", type=int, default=2)
     ap.add_argument("--n-steps", type=int, default=PPO_HYPERPARAMS["n_steps"], help="rollout steps per env per update")
@@ -190,7 +193,7 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     if args.evaluate:
         evaluate_against_baselines(args.evaluate, args.eval_episodes, pathlib.Path(args.out), {"model": args.evaluate},
-                                   env_kwargs=env_kwargs(args))  # fmt: skip
+                                   env_kwargs=env_kwargs(args), env_id=args.env_id)  # fmt: skip
         return 0
 
     from stable_baselines3 import PPO
@@ -200,7 +203,7 @@ def main(argv: list[str] | None = None) -> int:
 
     out = pathlib.Path(args.out)
     (out / "monitor").mkdir(parents=True, exist_ok=True)
-    env_id = f"gran_env:{ENV_ID}"  # imports gran_env in every worker process
+    env_id = f"gran_env:{args.env_id}"  # imports gran_env in every worker process
     vec_cls = SubprocVecEnv if args.n_envs > 1 else DummyVecEnv
     vec_kwargs = {"start_method": "spawn"} if args.n_envs > 1 else None
     worker_kwargs = {"num_threads": 1, **env_kwargs(args)}
@@ -225,10 +228,10 @@ def main(argv: list[str] | None = None) -> int:
     model.save(out / "final")
     env.close()
     eval_env.close()
-    learning_curve(out / "monitor", out / "learning_curve.png")
+    learning_curve(out / "monitor", out / "learning_curve.png", env_id=args.env_id)
 
     evaluate_against_baselines(model, args.eval_episodes, out, {"timesteps": args.timesteps},
-                               env_kwargs=env_kwargs(args))  # fmt: skip
+                               env_kwargs=env_kwargs(args), env_id=args.env_id)  # fmt: skip
     return 0
 
 

@@ -15,7 +15,7 @@ KINETIC_FRICTION_RATIO = 0.75
 
 #: The text fields of :class:`ExcavationConfig` and their allowed values.
 _CHOICES = {"action_mode": ("planar", "spatial"), "heightmap_format": ("uint8", "float32"),
-            "grain_update": ("frame", "step")}  # fmt: skip
+            "grain_update": ("frame", "step"), "task": ("dump", "trench", "level")}  # fmt: skip
 
 PRESETS: dict[str, dict] = {
     # small and quick: for training (about 1,000 LR particles, 8 HR grains each)
@@ -35,6 +35,12 @@ class ExcavationConfig:
     python ``int`` / ``float`` (see :func:`sim.params.validate_fields`).
     Unknown keys given to :meth:`from_dict` raise ``ValueError`` listing the valid ones.
     """
+
+    # --- task ------------------------------------------------------------------------------------
+    task: Literal["dump", "trench", "level"] = "dump"
+    """The job (:data:`gran_env.tasks.TASKS`): ``dump`` soil into the zone, dig a ``trench``, ``level`` the bed."""
+    observe_target: bool = False
+    """Add the task's target height field to the heightmap observation as a second channel."""
 
     # --- site ---------------------------------------------------------------------------------
     scale: float = bounded_float(0.17, 0.01, 1.0)
@@ -79,19 +85,21 @@ class ExcavationConfig:
     heightmap_format: Literal["uint8", "float32"] = "uint8"
     """``uint8``: a (1, H, W) image over [0, ``max_height``]; ``float32``: a flat (H * W,) vector [m]."""
 
-    # --- task ------------------------------------------------------------------------------------
+    # --- reward ------------------------------------------------------------------------------------
     target_loads: float = bounded_float(2.0, 0.05, 20.0)
-    """Success when the dumped mass reaches this many nominal bucket loads."""
+    """Dump task: success when the dumped mass reaches this many nominal bucket loads."""
     dump_weight: float = bounded_float(10.0, 0.0, 1e3)
     """Reward per target of mass newly dumped in the zone."""
     carry_weight: float = bounded_float(2.0, 0.0, 1e3)
     """Reward per target of change in the mass carried in the bucket (shaping)."""
     spill_weight: float = bounded_float(5.0, 0.0, 1e3)
-    """Penalty per target of mass newly spilled (outside bin, bucket and zone)."""
+    """Penalty per target of mass newly spilled (outside bin, bucket and zone; level task: per nominal load out of the bin)."""
     effort_weight: float = bounded_float(0.01, 0.0, 1e3)
     """Penalty per step for the mean squared action."""
     success_bonus: float = bounded_float(10.0, 0.0, 1e4)
     """Reward on the step the target is reached."""
+    error_weight: float = bounded_float(10.0, 0.0, 1e3)
+    """Trench and level tasks: reward per unit decrease of the task's error (1 at reset, 0 when done)."""
     progress_weight: float = bounded_float(5.0, 0.0, 1e3)
     """Potential-based shaping (0 = off): reward per target of change in load * progress, where
     progress in [0, 1] rises with the bucket's height over the divider and its way to the zone.
@@ -109,23 +117,16 @@ class ExcavationConfig:
 
     def __post_init__(self) -> None:
         validate_fields(self)
-        if isinstance(self.adaptive, np.bool_):
-            object.__setattr__(self, "adaptive", bool(self.adaptive))
-        if not isinstance(self.adaptive, bool):
-            raise ValueError(
-                f"ExcavationConfig.adaptive = {self.adaptive!r} ({type(self.adaptive).__name__}); expected a bool"
-            )
+        for name in ("adaptive", "observe_target", "report_timings"):
+            value = getattr(self, name)
+            if isinstance(value, np.bool_):
+                object.__setattr__(self, name, bool(value))
+            elif not isinstance(value, bool):
+                raise ValueError(f"ExcavationConfig.{name} = {value!r} ({type(value).__name__}); expected a bool")
         for name, allowed in _CHOICES.items():
             value = getattr(self, name)
             if value not in allowed:
                 raise ValueError(f"ExcavationConfig.{name} = {value!r}; allowed {', '.join(map(repr, allowed))}")
-        if isinstance(self.report_timings, np.bool_):
-            object.__setattr__(self, "report_timings", bool(self.report_timings))
-        if not isinstance(self.report_timings, bool):
-            raise ValueError(
-                f"ExcavationConfig.report_timings = {self.report_timings!r} ({type(self.report_timings).__name__}); "
-                "expected a bool"
-            )
         for name, lo, hi in (("friction_range", 0.1, 2.0), ("density_range", 100.0, 1e4)):
             value = getattr(self, name)
             if (

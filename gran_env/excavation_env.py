@@ -18,7 +18,7 @@ import sim
 from gran_env.config import ExcavationConfig
 from gran_env.render import render_site
 from gran_env.site import Layout, Workspace, build_site
-from gran_env.tasks import DumpTask, Task
+from gran_env.tasks import TASKS, MapGrid, Task
 from sim import rng_state
 
 #: Length of the bucket observation vector.
@@ -35,7 +35,7 @@ RESET_OPTIONS: tuple[str, ...] = ()
 #: The config fields that shape the simulator (its site, particle and grain counts, time
 #: stepping): :meth:`ExcavationEnv.get_state` records them and :meth:`ExcavationEnv.set_state`
 #: accepts only a state whose values equal the env's own.
-STATE_CONFIG_FIELDS = ("scale", "hr_per_lr", "adaptive", "frame_dt", "substeps")
+STATE_CONFIG_FIELDS = ("task", "scale", "hr_per_lr", "adaptive", "frame_dt", "substeps")
 
 
 class ExcavationEnv(gym.Env, EzPickle):
@@ -119,6 +119,8 @@ class ExcavationEnv(gym.Env, EzPickle):
                  **kwargs: Any) -> None:  # fmt: skip
         EzPickle.__init__(self, config=config, preset=preset, render_mode=render_mode, task=task,
                           episode_steps=episode_steps, **kwargs)  # fmt: skip
+        if isinstance(task, str):  # a task name: the config's ``task`` field
+            kwargs["task"], task = task, None
         if isinstance(config, ExcavationConfig):
             cfg = dataclasses.replace(config, **kwargs) if kwargs else config
         elif config is None or isinstance(config, dict):
@@ -132,7 +134,9 @@ class ExcavationEnv(gym.Env, EzPickle):
         self.config = cfg
         self.render_mode = render_mode
         self.metadata = {**self.metadata, "render_fps": round(1.0 / (cfg.frames_per_step * cfg.frame_dt))}
-        self.task = task if task is not None else DumpTask()
+        if task is not None and not isinstance(task, Task):
+            raise TypeError(f"task must be a gran_env.tasks.Task or None, got {type(task).__name__}")
+        self.task = task if task is not None else TASKS[cfg.task]()
         self.episode_steps = episode_steps
         self.layout = Layout.for_scale(cfg.scale)
         # plates keep one largest-particle diameter (plus 5 mm) from the floor, walls and divider,
@@ -151,11 +155,12 @@ class ExcavationEnv(gym.Env, EzPickle):
             )
         self._n_lr = round(sim.scenes.FULL_COUNTS["excavator"] * cfg.scale)
         n = cfg.heightmap_size
-        self._map_shape = (n, n)
+        self.grid = MapGrid((0.0, 0.0, self.layout.domain_hi[0], self.layout.width), (n, n))
+        channels = 2 if cfg.observe_target else 1
         if cfg.heightmap_format == "uint8":
-            hm_space = spaces.Box(0, 255, (1, n, n), np.uint8)
+            hm_space = spaces.Box(0, 255, (channels, n, n), np.uint8)
         else:
-            hm_space = spaces.Box(0.0, self.layout.max_height, (n * n,), np.float32)
+            hm_space = spaces.Box(0.0, self.layout.max_height, (channels * n * n,), np.float32)
         self.observation_space = spaces.Dict(
             {"heightmap": hm_space, "bucket": spaces.Box(-1.0, 1.0, (BUCKET_OBS,), np.float32)}
         )
@@ -189,16 +194,17 @@ class ExcavationEnv(gym.Env, EzPickle):
         mu = float(rng.uniform(*cfg.friction_range))
         params = cfg.sim_params(mu, float(rng.uniform(*cfg.density_range)))
         site_rng = np.random.default_rng(rng.integers(2**63))
-        self.sim = build_site(self.layout, params, site_rng, cfg.mound_height, cfg.hr_per_lr, self._n_lr,
-                              self._start_x)  # fmt: skip
+        surface = self.task.draw_surface(self.layout, site_rng, cfg)
+        self.sim = build_site(self.layout, params, site_rng, surface, cfg.hr_per_lr, self._n_lr, self._start_x)
         self.sim.grains_every_frame = cfg.grain_update == "frame"
         b = self.sim.bucket
         assert self.workspace.allows(b.position, b.pitch), "the start pose must lie in the workspace"
-        self.task.reset(self.sim, self.layout, cfg)
-        self._measured = self.task.measure(self.sim)
+        heights = self._heights()
+        self.task.reset(self.sim, self.layout, cfg, self.grid, heights)
+        self._measured = self.task.measure(self.sim, heights)
         self._steps = 0
         self._diverged = False
-        obs = self._get_obs()
+        obs = self._get_obs(heights)
         info = self._get_info({})
         if self.render_mode == "human":
             self.render()
@@ -247,11 +253,13 @@ class ExcavationEnv(gym.Env, EzPickle):
             info["diverged"] = True
             return obs, 0.0, True, False, info
         clock.lap(None)
-        self._measured = self.task.measure(self.sim)
+        heights = self._heights()
+        clock.lap("observation")
+        self._measured = self.task.measure(self.sim, heights)
         reward, terms = self.task.reward(before, self._measured, a)
         terminated = self.task.success(self._measured)
         clock.lap("task")
-        obs = self._get_obs()
+        obs = self._get_obs(heights)
         clock.lap("observation")
         info = self._get_info(terms)
         if self.config.report_timings:
@@ -312,6 +320,7 @@ class ExcavationEnv(gym.Env, EzPickle):
         state["steps"] = np.array(self._steps, dtype=np.int64)
         state["diverged"] = np.array(self._diverged)
         state["np_random"] = rng_state.encode_text(self.np_random)
+        state.update({f"task_{k}": v.copy() for k, v in self.task.episode.items()})
         return state
 
     def set_state(self, state: dict[str, np.ndarray]) -> None:
@@ -344,7 +353,9 @@ class ExcavationEnv(gym.Env, EzPickle):
         if n < 1:
             raise ValueError("set_state(): missing or empty particle state")
         rng = np.random.default_rng(0)
-        site = build_site(self.layout, params, rng, 0.0, cfg.hr_per_lr, self._n_lr, self._start_x)
+        level = self.layout.bed_depth
+        site = build_site(self.layout, params, rng, lambda x, y: np.full(np.shape(x), level), cfg.hr_per_lr,
+                          self._n_lr, self._start_x)  # fmt: skip
         # rebuild a simulator of the snapshot's size, then restore the snapshot into it
         target = sim.Simulator(params, domain_lo=site.domain_lo, domain_hi=site.domain_hi,
                                capacity=max(2 * n, n + 1), obstacles=site.obstacles, bucket=site.bucket,
@@ -354,14 +365,15 @@ class ExcavationEnv(gym.Env, EzPickle):
         target.add_particles(np.asarray(snap["lr_x"], dtype=np.float64)[:n] if np.ndim(snap["lr_x"]) == 2 else
                              np.zeros((n, 3)))  # fmt: skip
         target.hr = sim.upsample.HRParticles(target, per_lr, rng)
+        episode = {k[5:]: v for k, v in state.items() if k.startswith("task_")}
         try:
             target.restore(snap)
+            self.task.restore(target, self.layout, cfg, self.grid, episode)
             rng_state.decode_text_into(self.np_random, state["np_random"])
         except (ValueError, KeyError, IndexError, TypeError) as err:
             raise ValueError(f"set_state(): the state does not fit this env: {err}") from err
         self.sim = target
-        self.task.reset(self.sim, self.layout, cfg)
-        self._measured = self.task.measure(self.sim)
+        self._measured = self.task.measure(self.sim, self._heights())
         self._steps = int(np.asarray(state["steps"]))
         self._diverged = bool(np.asarray(state["diverged"]))
         self._last_obs = None
@@ -407,15 +419,20 @@ class ExcavationEnv(gym.Env, EzPickle):
         if n:
             numba.set_num_threads(min(n, numba.config.NUMBA_NUM_THREADS))
 
-    def _get_obs(self) -> dict[str, np.ndarray]:
-        cfg, lay, s = self.config, self.layout, self.sim
-        h = s.heightmap((0.0, 0.0, lay.domain_hi[0], lay.width), self._map_shape)
+    def _heights(self) -> np.ndarray:
+        """The site's heightmap on :attr:`grid`, (nx, ny) [m]."""
+        h = self.sim.heightmap(self.grid.bounds, self.grid.shape)
         if not np.all(np.isfinite(h)):
             raise sim.SimulationError("non-finite heightmap")
+        return h
+
+    def _get_obs(self, heights: np.ndarray) -> dict[str, np.ndarray]:
+        cfg, lay, s = self.config, self.layout, self.sim
+        maps = (heights, self.task.target_heights) if cfg.observe_target else (heights,)
         if cfg.heightmap_format == "uint8":
-            img = np.clip(h.T / lay.max_height * 255.0, 0, 255).astype(np.uint8)[None]
+            img = np.stack([np.clip(h.T / lay.max_height * 255.0, 0, 255).astype(np.uint8) for h in maps])
         else:
-            img = np.clip(h.T, 0.0, lay.max_height).astype(np.float32).ravel()
+            img = np.concatenate([np.clip(h.T, 0.0, lay.max_height).astype(np.float32).ravel() for h in maps])
         b = s.bucket
         ws = self.workspace
         pos = 2.0 * (b.position - ws.lo) / (np.array([ws.hi[0], ws.hi[1], ws.z_max]) - ws.lo) - 1.0
@@ -425,7 +442,7 @@ class ExcavationEnv(gym.Env, EzPickle):
             [b.pitch / ws.pitch_limit],
             b.velocity / cfg.max_speed,
             [b.pitch_rate / cfg.max_pitch_rate],
-            [m["mass_in_bucket"] / self.task.nominal_load, m["mass_dumped"] / self.task.target,
+            [m["mass_in_bucket"] / self.task.nominal_load, self.task.progress(m),
              1.0 - self._steps / self.episode_steps],
         ])  # fmt: skip
         obs = {"heightmap": img, "bucket": np.clip(vec, -1.0, 1.0).astype(np.float32)}
@@ -436,9 +453,10 @@ class ExcavationEnv(gym.Env, EzPickle):
         s = self.sim
         info = dict(self._measured)
         st = s.stats()
+        success = self.task.success(self._measured)
         info.update(
-            target_mass=self.task.target,
-            success=self.task.success(self._measured),
+            success=success,
+            is_success=success,
             n_lr=st["n_lr"],
             n_hr=st["n_hr"],
             reward_terms=dict(terms),

@@ -36,3 +36,54 @@ def dump_reward_terms(before: dict, after: dict, action: np.ndarray, target: flo
         progress_weight * (after["load_progress"] - before["load_progress"]) * inv,
     )
     return dict(zip(DUMP_REWARD_TERMS, values, strict=True))
+
+
+#: Names of the trench task's reward terms, in the order :func:`trench_reward_terms` returns them.
+TRENCH_REWARD_TERMS = ("reward_error", "reward_carry", "reward_effort", "reward_success")
+
+
+def trench_reward_terms(before: dict, after: dict, action: np.ndarray, trench_mass: float, error_weight: float,
+                        carry_weight: float, effort_weight: float, success_bonus: float,
+                        reached: bool) -> dict[str, float]:  # fmt: skip
+    """Terms of the trench task's step reward, keyed by :data:`TRENCH_REWARD_TERMS` (their sum is the reward).
+
+    With M the soil mass in the trench's volume at reset:
+
+    - ``reward_error`` = error_weight * (trench_error - trench_error'), the trench error being 1
+      at reset and 0 for a clean trench at its target depth with its soil over the divider
+    - ``reward_carry`` = carry_weight * (in_bucket' - in_bucket) / M (shaping)
+    - ``reward_effort`` = -effort_weight * mean(action^2)
+    - ``reward_success`` = success_bonus on the step the trench is first done
+    """
+    values = (
+        error_weight * (before["trench_error"] - after["trench_error"]),
+        carry_weight * (after["mass_in_bucket"] - before["mass_in_bucket"]) / trench_mass,
+        -effort_weight * float(np.mean(np.square(action))),
+        success_bonus if reached else 0.0,
+    )
+    return dict(zip(TRENCH_REWARD_TERMS, values, strict=True))
+
+
+#: Names of the levelling task's reward terms, in the order :func:`level_reward_terms` returns them.
+LEVEL_REWARD_TERMS = ("reward_error", "reward_spill", "reward_effort", "reward_success")
+
+
+def level_reward_terms(before: dict, after: dict, action: np.ndarray, load: float, error_weight: float,
+                       spill_weight: float, effort_weight: float, success_bonus: float,
+                       reached: bool) -> dict[str, float]:  # fmt: skip
+    """Terms of the levelling task's step reward, keyed by :data:`LEVEL_REWARD_TERMS` (their sum is the reward).
+
+    - ``reward_error`` = error_weight * (level_error - level_error'), the level error being the
+      height RMS error over the graded area divided by its value at reset
+    - ``reward_spill`` = -spill_weight * (spoil' - spoil) / load: soil carried out of the bin,
+      per nominal bucket load
+    - ``reward_effort`` = -effort_weight * mean(action^2)
+    - ``reward_success`` = success_bonus on the step the bed is first level
+    """
+    values = (
+        error_weight * (before["level_error"] - after["level_error"]),
+        -spill_weight * (after["spoil"] - before["spoil"]) / load,
+        -effort_weight * float(np.mean(np.square(action))),
+        success_bonus if reached else 0.0,
+    )
+    return dict(zip(LEVEL_REWARD_TERMS, values, strict=True))

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -11,6 +12,9 @@ import numpy as np
 import sim
 from sim.lattice import close_packing
 from sim.site import SiteLayout, length_factor
+
+#: A bed surface: heights [m] at points given by x and y arrays [m] of one shape.
+Surface = Callable[[np.ndarray, np.ndarray], np.ndarray]
 
 
 @dataclass(frozen=True)
@@ -43,34 +47,46 @@ class Layout(SiteLayout):
         )
 
 
-def terrain_heights(layout: Layout, rng: np.random.Generator, mound_height: float, x, y) -> np.ndarray:
-    """Random soil surface: the mean depth plus two Gaussian mounds and gentle noise [m]."""
-    h = np.full(np.shape(x), layout.bed_depth)
+def draw_terrain(layout: Layout, rng: np.random.Generator, mound_height: float) -> Surface:
+    """A random soil surface: the mean depth plus two Gaussian mounds and gentle noise [m].
+
+    Draws the mounds (``mound_height``: the largest as a fraction of the mean depth) and the
+    noise from ``rng`` and returns the surface function.
+    """
     lo, hi = layout.bin_x
+    mounds = []
     for _ in range(2):
         cx, cy = rng.uniform(lo, hi), rng.uniform(0.0, layout.width)
         amp = rng.uniform(-0.5, 1.0) * mound_height * layout.bed_depth
         sigma = rng.uniform(0.15, 0.3) * (hi - lo)
-        h = h + amp * np.exp(-((x - cx) ** 2 + (y - cy) ** 2) / (2 * sigma**2))
+        mounds.append((cx, cy, amp, sigma))
     k = rng.uniform(2.0, 4.0) * 2 * math.pi / (hi - lo)
     phase = rng.uniform(0, 2 * math.pi, 2)
-    h = h + 0.04 * layout.bed_depth * np.sin(k * x + phase[0]) * np.sin(k * y + phase[1])
-    return np.clip(h, 0.3 * layout.bed_depth, 2.0 * layout.bed_depth)
+
+    def surface(x, y):
+        h = np.full(np.shape(x), layout.bed_depth)
+        for cx, cy, amp, sigma in mounds:
+            h = h + amp * np.exp(-((x - cx) ** 2 + (y - cy) ** 2) / (2 * sigma**2))
+        h = h + 0.04 * layout.bed_depth * np.sin(k * x + phase[0]) * np.sin(k * y + phase[1])
+        return np.clip(h, 0.3 * layout.bed_depth, 2.0 * layout.bed_depth)
+
+    return surface
 
 
-def build_site(layout: Layout, params: sim.SimParams, rng: np.random.Generator, mound_height: float,
+def build_site(layout: Layout, params: sim.SimParams, rng: np.random.Generator, surface: Surface,
                hr_per_lr: int, n_particles: int, start_x: float = 0.1) -> sim.Simulator:  # fmt: skip
-    """A site: close-packed soil under a random surface, and the bucket.
+    """A site: close-packed soil under ``surface`` (heights [m] of x, y), and the bucket.
 
-    The bed is a hexagonal close packing cut at the random surface; it holds exactly
-    ``n_particles`` LR particles. It is not settled by simulation (that would add the settling
-    frames to every reset), so it compresses under gravity during its first frames. The bucket starts level
-    above the bed at x = ``start_x``.
+    The bed is a hexagonal close packing cut at the surface; it holds exactly ``n_particles``
+    LR particles (the lattice sites deepest below the surface). It is not settled by simulation
+    (that would add the settling frames to every reset), so it compresses under gravity during
+    its first frames. The bucket starts level above the bed at x = ``start_x``; ``rng`` becomes
+    the simulator's generator (the HR grains are drawn from it).
     """
     r = params.radius
     lattice = close_packing([layout.bin_x[0], 0.0, 0.0], [layout.bin_x[1], layout.width, 2.5 * layout.bed_depth], r)
-    h = terrain_heights(layout, rng, mound_height, lattice[:, 0], lattice[:, 1])
-    # exactly ``n_particles``: the lattice sites deepest below the random surface (a level set)
+    h = surface(lattice[:, 0], lattice[:, 1])
+    # exactly ``n_particles``: the lattice sites deepest below the surface (a level set)
     depth_order = np.argsort(lattice[:, 2] + r - h, kind="stable")
     x = lattice[np.sort(depth_order[:n_particles])]
     length, width, height, thickness = layout.bucket

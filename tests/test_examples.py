@@ -125,7 +125,7 @@ def test_train_ppo_builds_training_and_evaluation_envs_with_the_same_env_kwargs(
         made.append(kwargs.get("env_kwargs"))
         return real_make_vec_env(*args, **kwargs)
 
-    def recording_evaluate(make_policy, episodes, seed0=1000, env_kwargs=None, deterministic=True):
+    def recording_evaluate(make_policy, episodes, seed0=1000, env_kwargs=None, deterministic=True, env_id=None):
         evaluated.append(env_kwargs)
         return {}
 
@@ -184,8 +184,8 @@ def test_train_ppo_evaluates_through_evaluate_policy_on_episodes_seeded_1000_and
         success.append(info["success"])
     env.close()
     assert result["mean_return"] == pytest.approx(sum(returns) / 2, abs=1e-9)
-    assert result["mean_dumped_kg"] == pytest.approx(sum(dumped) / 2, abs=1e-12)
-    assert result["mean_spilled_kg"] == pytest.approx(sum(spilled) / 2, abs=1e-12)
+    assert result["mean_mass_dumped"] == pytest.approx(sum(dumped) / 2, abs=1e-12)
+    assert result["mean_mass_spilled"] == pytest.approx(sum(spilled) / 2, abs=1e-12)
     assert result["success_rate"] == sum(success) / 2
 
 

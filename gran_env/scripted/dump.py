@@ -1,4 +1,4 @@
-"""Scripted excavator: the heuristic dig-and-dump controller, the baseline for learned policies.
+"""The dump task's baseline: the heuristic dig-and-dump controller.
 
 It reads the bucket pose and load from the env (privileged state, as a baseline may) and loops
 through phases: go to the dig start, lower the tilted bucket into the soil, drag it through
@@ -13,7 +13,14 @@ import numpy as np
 
 
 class ScriptedExcavator:
-    """Dig-and-dump state machine for ``GranEnv/Excavate-v0`` (planar or spatial actions)."""
+    """Dig-and-dump state machine for ``GranEnv/Excavate`` (planar or spatial actions).
+
+    Subclasses dig elsewhere by overriding :meth:`_targets`; ``dig_pitch`` is the pitch the
+    bucket is lowered at, ``drag_pitch`` the one it drags at [rad].
+    """
+
+    dig_pitch = -0.45
+    drag_pitch = -0.2
 
     def __init__(self, env: gym.Env) -> None:
         self.env = env.unwrapped
@@ -25,8 +32,10 @@ class ScriptedExcavator:
         self.cycle = 0
         self.wait = 0
         self.last_z = None
+        self.last_x = None
 
     def _targets(self):
+        """(dig x, dig z, lift z, dump x, lane y, drag end x) of the bucket origin [m] for this cycle."""
         e = self.env
         lay = e.layout
         length, _, height, _ = lay.bucket
@@ -53,12 +62,14 @@ class ScriptedExcavator:
         def toward(cur, goal, gain=6.0):
             return float(np.clip(gain * (goal - cur), -1.0, 1.0))
 
+        # blocked / stalled: no descent / advance since the last step of this phase
+        lowering, dragging = self.phase == "lower", self.phase == "drag"
         if self.phase == "approach":  # above the dig start, tipped, at the lane
             vx, vy = toward(x, dig_x), toward(y, lane_y)
             vz = toward(z, lift_z)
-            rate = toward(pitch, -0.45, 3.0)
+            rate = toward(pitch, self.dig_pitch, 3.0)
             lane_ok = abs(y - lane_y) < 0.02 or cfg.action_mode != "spatial"
-            if abs(x - dig_x) < 0.02 and abs(pitch + 0.45) < 0.05 and lane_ok:
+            if abs(x - dig_x) < 0.02 and abs(pitch - self.dig_pitch) < 0.05 and lane_ok:
                 self.phase = "lower"
         elif self.phase == "lower":
             vz = toward(z, dig_z)
@@ -69,8 +80,9 @@ class ScriptedExcavator:
         elif self.phase == "drag":
             vx = 0.7
             vz = toward(z, dig_z)
-            rate = toward(pitch, -0.2, 1.0)
-            if x > drag_end or load > 1.2:
+            rate = toward(pitch, self.drag_pitch, 1.0)
+            stalled = self.last_x is not None and x - self.last_x < 1e-4  # held back by the workspace
+            if x > drag_end or load > 1.2 or stalled:
                 self.phase = "curl"
         elif self.phase == "curl":
             rate = 1.0
@@ -91,29 +103,14 @@ class ScriptedExcavator:
                     self.wait = 0
                     self.phase = "back"
         elif self.phase == "back":  # level the bucket while travelling back
-            rate = toward(pitch, -0.45, 3.0)
+            rate = toward(pitch, self.dig_pitch, 3.0)
             vz = toward(z, lift_z)
             vx = toward(x, dig_x) if pitch > -0.8 else 0.0
             if pitch > -0.8:
                 self.cycle += 1
                 self.phase = "approach"
-        self.last_z = z if self.phase == "lower" else None
+        self.last_z = z if self.phase == "lower" and lowering else None
+        self.last_x = x if self.phase == "drag" and dragging else None
         a = [vx, vy, vz, rate] if cfg.action_mode == "spatial" else [vx, vz, rate]
         return np.asarray(a, dtype=np.float32)
 
-
-def run_episode(env: gym.Env, seed: int, policy: ScriptedExcavator | None = None) -> dict:
-    """One episode with the scripted policy; returns the return, dumped mass and success."""
-    policy = policy or ScriptedExcavator(env)
-    obs, info = env.reset(seed=seed)
-    policy.reset()
-    total = 0.0
-    steps = 0
-    while True:
-        obs, reward, terminated, truncated, info = env.step(policy.act())
-        total += reward
-        steps += 1
-        if terminated or truncated:
-            break
-    return {"seed": seed, "return": total, "mass_dumped": info["mass_dumped"], "target": info["target_mass"],
-            "success": bool(info["success"]), "steps": steps}  # fmt: skip
