@@ -1,4 +1,4 @@
-"""Train PPO (stable-baselines3, ``MultiInputPolicy``) on a gran-env task (``--env-id``, default ``GranEnv/Excavate-v0``).
+"""Train PPO (stable-baselines3, ``MultiInputPolicy``) on a gran-env task (``--env-id``; ``GranEnv/Excavate-v0``).
 
 Vector envs in worker processes (one numba thread each), a progress bar, periodic evaluation,
 checkpoints, TensorBoard logs when tensorboard is installed, and a learning-curve PNG. At the
@@ -52,7 +52,7 @@ class RandomPolicy:
 
 
 class ScriptedPolicy:
-    """The task's scripted baseline (``gran_env.scripted.policy_for``) on ``env`` behind stable-baselines3's ``predict``.
+    """The task's scripted baseline (``gran_env.scripted.policy_for(env)``) behind stable-baselines3's ``predict``.
 
     For a vector env of that one env: the controller reads the env's state, not ``observation``,
     and starts over where ``episode_start`` is set.
@@ -72,7 +72,7 @@ class ScriptedPolicy:
 
 def evaluate(make_policy, episodes: int, seed0: int = 1000, env_kwargs: dict | None = None,
              deterministic: bool = True, env_id: str = ENV_ID) -> dict:  # fmt: skip
-    """Success rate, mean return and length, and the mean of the task's episode measures, of a policy on seeded episodes.
+    """Success rate, mean return and length, and the task's mean episode measures of a policy on seeded episodes.
 
     ``make_policy(env)`` returns the policy (anything with stable-baselines3's ``predict``) for the
     evaluation env, ``env_id`` made with ``env_kwargs`` inside a ``Monitor`` keeping the task's
@@ -110,7 +110,8 @@ def evaluate(make_policy, episodes: int, seed0: int = 1000, env_kwargs: dict | N
         return float(np.mean(values))
 
     result = {"episodes": episodes, "success_rate": mean([r["success"] for r in records]),
-              "mean_return": mean(monitor.get_episode_rewards()), "mean_steps": mean(monitor.get_episode_lengths())}  # fmt: skip
+              "mean_return": mean(monitor.get_episode_rewards()),
+              "mean_steps": mean(monitor.get_episode_lengths())}  # fmt: skip
     result.update({f"mean_{k}": mean([r[k] for r in records]) for k in keys if k != "success"})
     return result
 

@@ -93,7 +93,8 @@ class ExcavationConfig:
     carry_weight: float = bounded_float(2.0, 0.0, 1e3)
     """Reward per target of change in the mass carried in the bucket (shaping)."""
     spill_weight: float = bounded_float(5.0, 0.0, 1e3)
-    """Penalty per target of mass newly spilled (outside bin, bucket and zone; level task: per nominal load out of the bin)."""
+    """Penalty per target of mass newly spilled (outside bin, bucket and zone; level task: per nominal load
+    carried out of the bin)."""
     effort_weight: float = bounded_float(0.01, 0.0, 1e3)
     """Penalty per step for the mean squared action."""
     success_bonus: float = bounded_float(10.0, 0.0, 1e4)

@@ -136,6 +136,8 @@ class ExcavationEnv(gym.Env, EzPickle):
         self.metadata = {**self.metadata, "render_fps": round(1.0 / (cfg.frames_per_step * cfg.frame_dt))}
         if task is not None and not isinstance(task, Task):
             raise TypeError(f"task must be a gran_env.tasks.Task or None, got {type(task).__name__}")
+        if task is not None and task.name in TASKS and task.name != cfg.task:
+            cfg = dataclasses.replace(cfg, task=task.name)  # the config names the task the env runs
         self.task = task if task is not None else TASKS[cfg.task]()
         self.episode_steps = episode_steps
         self.layout = Layout.for_scale(cfg.scale)

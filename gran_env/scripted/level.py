@@ -70,7 +70,7 @@ class Leveler:
         return across + back
 
     def _footprints(self) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
-        """For each sweep: the graded cells the bucket passes over in its first and second half, and the cells' order along it."""
+        """Per sweep: the graded cells the bucket passes in its first and second half, and the cells' order along it."""
         e = self.env
         length, width, _, t = e.layout.bucket
         half = width / 2 + t

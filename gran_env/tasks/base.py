@@ -126,7 +126,8 @@ class Task(ABC):
         if not all(np.all(np.isfinite(v)) for v in values.values()):
             raise ValueError(f"{type(self).__name__} episode fields must be finite")
         if values["target_heights"].shape != tuple(grid.shape):
-            raise ValueError(f"target_heights must have shape {tuple(grid.shape)}, got {values['target_heights'].shape}")
+            got = values["target_heights"].shape
+            raise ValueError(f"target_heights must have shape {tuple(grid.shape)}, got {got}")
         self.episode = values
         self.prepare(sim, layout, config, grid)
 

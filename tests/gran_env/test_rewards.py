@@ -1,8 +1,15 @@
 import numpy as np
 import pytest
 
-from gran_env.rewards import DUMP_REWARD_TERMS, dump_reward_terms
-from gran_env.tasks import DumpTask
+from gran_env.rewards import (
+    DUMP_REWARD_TERMS,
+    LEVEL_REWARD_TERMS,
+    TRENCH_REWARD_TERMS,
+    dump_reward_terms,
+    level_reward_terms,
+    trench_reward_terms,
+)
+from gran_env.tasks import DumpTask, LevelTask, TrenchTask
 
 
 def _m(bucket=0.0, dumped=0.0, spilled=0.0, progress=0.0):
@@ -38,3 +45,23 @@ def test_progress_shaping_is_a_potential_difference():
 def test_terms_are_the_declared_ones_in_order():
     terms = dump_reward_terms(_m(), _m(), np.zeros(3), 1.0, 1, 1, 1, 1, 1, False, 1)
     assert tuple(terms) == DUMP_REWARD_TERMS == DumpTask.reward_terms
+
+
+def test_trench_terms_follow_the_documented_formula():
+    before = {"trench_error": 0.8, "mass_in_bucket": 1.0}
+    after = {"trench_error": 0.5, "mass_in_bucket": 2.0}
+    terms = trench_reward_terms(before, after, np.array([0.5, -0.5, 0.0]), 4.0, 10.0, 2.0, 0.1, 7.0, True)
+    assert tuple(terms) == TRENCH_REWARD_TERMS == TrenchTask.reward_terms
+    assert terms["reward_error"] == pytest.approx(3.0)
+    assert terms["reward_carry"] == pytest.approx(0.5)
+    assert terms["reward_effort"] == pytest.approx(-0.1 / 6)
+    assert terms["reward_success"] == 7.0
+
+
+def test_level_terms_follow_the_documented_formula():
+    before = {"level_error": 1.0, "spoil": 0.0}
+    after = {"level_error": 0.75, "spoil": 0.5}
+    terms = level_reward_terms(before, after, np.zeros(4), 2.0, 10.0, 4.0, 0.1, 7.0, False)
+    assert tuple(terms) == LEVEL_REWARD_TERMS == LevelTask.reward_terms
+    assert terms == {"reward_error": pytest.approx(2.5), "reward_spill": pytest.approx(-1.0), "reward_effort": 0.0,
+                     "reward_success": 0.0}  # fmt: skip

@@ -36,3 +36,41 @@ def test_scripted_policy_succeeds_in_adaptive_mode_with_one_merge_level():
     results = [scripted.run_episode(env, seed, policy) for seed in range(10)]
     assert all(r["success"] for r in results), results
     env.close()
+
+
+def _random_successes(env, seeds) -> int:
+    count = 0
+    for seed in seeds:
+        env.reset(seed=seed)
+        env.action_space.seed(seed)
+        while True:
+            *_, term, trunc, info = env.step(env.action_space.sample())
+            if term or trunc:
+                break
+        count += bool(info["success"])
+    return count
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("env_id", ["GranEnv/Trench-v0", "GranEnv/Level-v0"])
+def test_each_tasks_baseline_succeeds_on_8_of_seeds_0_to_9_and_random_on_at_most_1(env_id):
+    env = gym.make(env_id)
+    policy = scripted.policy_for(env)
+    assert type(policy) is scripted.BASELINES[env.unwrapped.task.name]
+    results = [scripted.run_episode(env, seed, policy) for seed in range(10)]
+    assert sum(r["success"] for r in results) >= 8, results
+    assert _random_successes(env, range(10)) <= 1
+    env.close()
+
+
+def test_policy_for_names_the_tasks_with_baselines():
+    from gran_env.excavation_env import ExcavationEnv
+    from gran_env.tasks import DumpTask
+
+    class Moat(DumpTask):
+        name = "moat"
+
+    with pytest.raises(ValueError, match="no scripted baseline for task 'moat'"):
+        scripted.policy_for(ExcavationEnv(task=Moat()))
+    with pytest.raises(ValueError, match="Leveler needs action_mode='spatial'"):
+        scripted.Leveler(ExcavationEnv(task="level"))
