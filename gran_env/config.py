@@ -8,6 +8,7 @@ from typing import Literal
 
 import numpy as np
 
+from gran_env.soils import SOILS
 from sim.params import SimParams, bounded_float, bounded_int, validate_fields
 
 #: The soil's kinetic friction coefficient as a fraction of its static one.
@@ -15,7 +16,11 @@ KINETIC_FRICTION_RATIO = 0.75
 
 #: The text fields of :class:`ExcavationConfig` and their allowed values.
 _CHOICES = {"action_mode": ("planar", "spatial"), "heightmap_format": ("uint8", "float32"),
-            "grain_update": ("frame", "step"), "task": ("dump", "trench", "level")}  # fmt: skip
+            "grain_update": ("frame", "step"), "task": ("dump", "trench", "level"),
+            "soil": tuple(SOILS)}  # fmt: skip
+
+#: The soil range fields of :class:`ExcavationConfig` and the bounds of their values.
+_RANGES = (("friction_range", 0.1, 2.0), ("cohesion_range", 0.0, 1e6), ("density_range", 100.0, 1e4))
 
 PRESETS: dict[str, dict] = {
     # small and quick: for training (about 1,000 LR particles, 8 HR grains each)
@@ -60,10 +65,15 @@ class ExcavationConfig:
     speed and its heightmap error)."""
     mound_height: float = bounded_float(0.3, 0.0, 1.0)
     """Largest mound height as a fraction of the mean bed depth (random per episode)."""
-    friction_range: tuple[float, float] = (0.6, 0.9)
-    """Range of the soil's static friction coefficient drawn per episode (kinetic: times ``KINETIC_FRICTION_RATIO``)."""
-    density_range: tuple[float, float] = (1400.0, 1900.0)
-    """Range of the soil's particle density drawn per episode [kg/m^3]."""
+    soil: Literal["dry_sand", "moist_sand", "clay", "gravel"] = "dry_sand"
+    """The soil preset (:data:`gran_env.soils.SOILS`): the ranges below, and its solver iterations."""
+    friction_range: tuple[float, float] | None = None
+    """Range of the soil's static friction coefficient drawn per episode (kinetic: times
+    ``KINETIC_FRICTION_RATIO``); ``None``: the soil's."""
+    cohesion_range: tuple[float, float] | None = None
+    """Range of the soil's cohesion drawn per episode [Pa]; ``None``: the soil's."""
+    density_range: tuple[float, float] | None = None
+    """Range of the soil's particle density drawn per episode [kg/m^3]; ``None``: the soil's."""
 
     # --- control -------------------------------------------------------------------------------
     action_mode: Literal["planar", "spatial"] = "planar"
@@ -128,8 +138,10 @@ class ExcavationConfig:
             value = getattr(self, name)
             if value not in allowed:
                 raise ValueError(f"ExcavationConfig.{name} = {value!r}; allowed {', '.join(map(repr, allowed))}")
-        for name, lo, hi in (("friction_range", 0.1, 2.0), ("density_range", 100.0, 1e4)):
+        for name, lo, hi in _RANGES:
             value = getattr(self, name)
+            if value is None:
+                continue
             if (
                 not isinstance(value, (tuple, list))
                 or len(value) != 2
@@ -144,20 +156,26 @@ class ExcavationConfig:
         if round(self.control_dt / self.frame_dt) < 1:
             raise ValueError(f"ExcavationConfig.control_dt = {self.control_dt} is shorter than frame_dt")
 
+    def soil_ranges(self) -> dict[str, tuple[float, float]]:
+        """The friction, cohesion [Pa] and density [kg/m^3] ranges of an episode: given ones, else the soil's."""
+        soil = SOILS[self.soil]
+        return {name: getattr(self, name) or getattr(soil, name) for name, _, _ in _RANGES}
+
     @property
     def frames_per_step(self) -> int:
         """Simulator frames per env step."""
         return max(1, round(self.control_dt / self.frame_dt))
 
-    def sim_params(self, friction_static: float, density: float) -> SimParams:
-        """Simulator parameters of an episode whose soil has this static friction and density [kg/m^3].
+    def sim_params(self, friction_static: float, density: float, cohesion: float = 0.0) -> SimParams:
+        """Simulator parameters of an episode whose soil has this static friction, density [kg/m^3] and cohesion [Pa].
 
         Raises:
             TypeError, ValueError: a value :class:`~sim.SimParams` rejects.
         """
         return SimParams(frame_dt=self.frame_dt, substeps=self.substeps, friction_static=friction_static,
                          friction_kinetic=KINETIC_FRICTION_RATIO * friction_static, density=density,
-                         adaptive=self.adaptive, adaptive_max_mass=self.adaptive_max_mass)  # fmt: skip
+                         cohesion=cohesion, iterations=SOILS[self.soil].iterations, adaptive=self.adaptive,
+                         adaptive_max_mass=self.adaptive_max_mass)  # fmt: skip
 
     @classmethod
     def from_dict(cls, values: dict | None = None, preset: str | None = None) -> ExcavationConfig:

@@ -35,7 +35,7 @@ RESET_OPTIONS: tuple[str, ...] = ()
 #: The config fields that shape the simulator (its site, particle and grain counts, time
 #: stepping): :meth:`ExcavationEnv.get_state` records them and :meth:`ExcavationEnv.set_state`
 #: accepts only a state whose values equal the env's own.
-STATE_CONFIG_FIELDS = ("task", "scale", "hr_per_lr", "adaptive", "frame_dt", "substeps")
+STATE_CONFIG_FIELDS = ("task", "soil", "scale", "hr_per_lr", "adaptive", "frame_dt", "substeps")
 
 
 class ExcavationEnv(gym.Env, EzPickle):
@@ -193,8 +193,12 @@ class ExcavationEnv(gym.Env, EzPickle):
         super().reset(seed=seed)
         cfg = self.config
         rng = self.np_random
-        mu = float(rng.uniform(*cfg.friction_range))
-        params = cfg.sim_params(mu, float(rng.uniform(*cfg.density_range)))
+        ranges = cfg.soil_ranges()
+        mu = float(rng.uniform(*ranges["friction_range"]))
+        density = float(rng.uniform(*ranges["density_range"]))
+        cohesive = ranges["cohesion_range"][1] > 0.0  # a cohesionless soil draws no cohesion
+        cohesion = float(rng.uniform(*ranges["cohesion_range"])) if cohesive else 0.0
+        params = cfg.sim_params(mu, density, cohesion)
         site_rng = np.random.default_rng(rng.integers(2**63))
         surface = self.task.draw_surface(self.layout, site_rng, cfg)
         self.sim = build_site(self.layout, params, site_rng, surface, cfg.hr_per_lr, self._n_lr, self._start_x)
@@ -318,7 +322,7 @@ class ExcavationEnv(gym.Env, EzPickle):
         state = {f"sim_{k}": np.asarray(v) for k, v in self.sim.snapshot().items()}
         state["config"] = np.array(self._state_config())
         p = self.sim.params
-        state["soil"] = np.array([p.friction_static, p.density])
+        state["soil"] = np.array([p.friction_static, p.density, p.cohesion])
         state["steps"] = np.array(self._steps, dtype=np.int64)
         state["diverged"] = np.array(self._diverged)
         state["np_random"] = rng_state.encode_text(self.np_random)
@@ -343,11 +347,11 @@ class ExcavationEnv(gym.Env, EzPickle):
                 raise ValueError(f"set_state(): missing {key!r}")
         self._check_state_config(state["config"])
         soil = np.asarray(state["soil"], dtype=np.float64)
-        if soil.shape != (2,) or not np.all(np.isfinite(soil)):
-            raise ValueError("set_state(): 'soil' must be (friction, density)")
+        if soil.shape != (3,) or not np.all(np.isfinite(soil)):
+            raise ValueError("set_state(): 'soil' must be (friction, density, cohesion)")
         cfg = self.config
         try:
-            params = cfg.sim_params(float(soil[0]), float(soil[1]))
+            params = cfg.sim_params(float(soil[0]), float(soil[1]), float(soil[2]))
         except (TypeError, ValueError) as err:
             raise ValueError(f"set_state(): bad soil parameters: {err}") from err
         snap = {k[4:]: v for k, v in state.items() if k.startswith("sim_")}

@@ -116,6 +116,13 @@ class SimParams:
     """Static friction against the bucket plates."""
     bucket_friction_kinetic: float = bounded_float(0.5, 0.0, 5.0)
     """Kinetic friction against the bucket plates, at most static."""
+    cohesion: float = bounded_float(0.0, 0.0, 1e6)
+    """Soil cohesion c [Pa]; 0 for dry sand. Two particles that touch at the start of a substep
+    are bonded: pulled back to contact while within ``cohesion_gap`` of it, by at most the bond's
+    tensile strength c * (r_i + r_j)^2 [N]; a pair pulled apart beyond the gap is no longer bonded."""
+    cohesion_gap: float = bounded_float(0.2, 0.0, 4.0)
+    """Reach of a bond beyond contact, as a multiple of ``radius``, at most ``neighbor_margin``: a
+    pair that touched stays in the contact lists while it is less than the margin apart."""
 
     # --- neighbour search ------------------------------------------------------------------
     neighbor_margin: float = bounded_float(0.4, 0.0, 4.0)
@@ -187,6 +194,12 @@ class SimParams:
             raise ValueError(
                 f"SimParams.adaptive_merge_offset = {self.adaptive_merge_offset!r} is out of range; "
                 f"allowed [0, adaptive_split_offset = {self.adaptive_split_offset!r}]"
+            )
+        if self.cohesion_gap > self.neighbor_margin:
+            raise ValueError(
+                f"SimParams.cohesion_gap = {self.cohesion_gap!r} is out of range; "
+                f"allowed [0, neighbor_margin = {self.neighbor_margin!r}] (a bond is kept only while the contact "
+                "lists hold its pair)"
             )
         for kind in ("", "boundary_", "bucket_"):
             mu_s = getattr(self, f"{kind}friction_static")

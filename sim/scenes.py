@@ -148,6 +148,71 @@ def build(name: str, *, seed: int = 0, scale: float = 1.0, **overrides) -> Simul
     return sim
 
 
+def vertical_cut(params: SimParams, rng: np.random.Generator, height: float = 0.3, block: float = 0.35,
+                 width: float = 0.3, runout: float = 0.6) -> Simulator:  # fmt: skip
+    """A settled bed ``height`` m deep against the x- wall, cut off vertically at x = ``block`` [m].
+
+    The cohesion test (not one of the paper's scenes): a loose, jittered lattice of the particles
+    that fill ``block`` x ``width`` x ``height`` [m] at a solid fraction of 0.42 settles dry
+    against a retaining plate at the cut; then it gets ``params``' cohesion, the plate is taken away (moved out of the
+    container), and the run starts with the face standing, the container reaching ``runout`` m
+    beyond it.
+    """
+    r = params.radius
+    lo, hi = np.zeros(3), np.array([block + runout, width, height + 0.5])
+    # a loose jittered lattice of as many particles as fill the cut at the solid fraction a
+    # frictional random packing settles to against the walls here (about 0.42)
+    n = round(0.42 * block * width * height / (4.0 / 3.0 * math.pi * r**3))
+    spacing = 2.3 * r
+    cx, cy = int((block - 2 * r) // spacing) + 1, int((width - 2 * r) // spacing) + 1
+    x = cubic_packing((cx, cy, -(-n // (cx * cy))), spacing, [r, r, r + 0.01])[:n]
+    x += rng.uniform(-0.3 * r, 0.3 * r, size=x.shape)
+    x[:, 0] = np.clip(x[:, 0], r, block - r)
+    x[:, 1] = np.clip(x[:, 1], r, width - r)
+    x[:, 2] = np.maximum(x[:, 2], r)
+    plate = np.array([[block + 0.025, width / 2, hi[2] / 2, 0.025, width / 2, hi[2] / 2]])
+    sim = Simulator(dataclasses.replace(params, cohesion=0.0), domain_lo=lo, domain_hi=hi, capacity=2 * x.shape[0],
+                    obstacles=plate, max_radius=params.max_radius)  # fmt: skip
+    sim.add_particles(x)
+    sim.settle()  # dry, so that every soil starts from the same packing
+    sim.set_cohesion(params.cohesion)
+    sim.obstacles[0, 0] = hi[0] + 10.0  # the plate leaves: the face stands free
+    return sim
+
+
+def cut_edge(sim: Simulator) -> np.ndarray:
+    """The top edge of a cut facing +x: the mean (x, z) [m] of the LR particles within 1.5 base radii of
+    the greatest x + z (the corner of a standing face; on a slumped one, its toe)."""
+    x = sim.lr.x
+    reach = x[:, 0] + x[:, 2]
+    edge = reach >= reach.max() - 1.5 * sim.params.radius
+    return x[edge][:, [0, 2]].mean(axis=0)
+
+
+def slope_angle(sim: Simulator, x_range: tuple[float, float], y_range: tuple[float, float], bed_x: float) -> float:
+    """Angle [deg] of the LR surface's face falling along +x over ``x_range`` x ``y_range`` [m] (a slumped cut).
+
+    The height field (cell = one base radius) is averaged across y. The bed's height is the
+    median over x < ``bed_x``; the face runs from the crest (the last column at 85 % of it or more)
+    to the toe (15 %), and a least-squares line through the columns between gives atan(-slope).
+    A face with fewer than two columns between (standing) is 90.
+    """
+    r = sim.params.radius
+    nx = max(4, int(math.ceil((x_range[1] - x_range[0]) / r)))
+    ny = max(1, int(math.ceil((y_range[1] - y_range[0]) / (2 * r))))
+    h = sim.surface_heights((x_range[0], y_range[0], x_range[1], y_range[1]), (nx, ny)).mean(axis=1)
+    h = h - sim.domain_lo[2]
+    xs = x_range[0] + (np.arange(nx) + 0.5) * (x_range[1] - x_range[0]) / nx
+    level = float(np.median(h[xs < bed_x]))
+    crest = int(np.flatnonzero(h >= 0.85 * level).max())
+    face = np.arange(nx) > crest
+    face &= (h > 0.15 * level) & (h < 0.85 * level)
+    if face.sum() < 2:
+        return 90.0
+    b, _ = np.polyfit(xs[face], h[face], 1)
+    return float(math.degrees(math.atan(-b)))
+
+
 def repose_angle(sim: Simulator, cell: float | None = None) -> float:
     """Angle of repose [deg] fitted from the LR surface of a pile around its centre of mass.
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from collections.abc import Callable
@@ -179,6 +180,15 @@ class Simulator:
         if adaptivity is not None:
             adaptivity.invalidate()
         return frames
+
+    def set_cohesion(self, cohesion: float) -> None:
+        """Give the soil cohesion ``cohesion`` [Pa] from the next substep on (e.g. wet a bed settled dry).
+
+        Raises:
+            ValueError: a value :class:`SimParams` rejects (``self.params`` is then unchanged).
+        """
+        self.params = dataclasses.replace(self.params, cohesion=cohesion)
+        self.solver.set_cohesion(self.params)
 
     @property
     def neighbors_valid(self) -> bool:

@@ -60,12 +60,12 @@ class Solver:
         width = p.max_neighbors + HELD_SLOTS  # see attach_held
         self.contacts = Contacts(np.zeros((cap, width), dtype=np.int32), np.zeros(cap, dtype=np.int64),
                                  np.zeros((cap, width)), np.zeros((cap, width)), np.zeros((cap, width)),
-                                 np.zeros(cap, dtype=np.uint8))  # fmt: skip
+                                 np.zeros((cap, width)), np.zeros(cap, dtype=np.uint8))  # fmt: skip
         self.walls = WallContacts(state.held_wall, np.zeros((cap, 7)), np.zeros((cap, 7)))
         self.friction = Friction(p.friction_static, p.friction_kinetic, p.boundary_friction_static,
                                  p.boundary_friction_kinetic, p.bucket_friction_static, p.bucket_friction_kinetic,
-                                 p.relaxation)  # fmt: skip
-        self._stabilize = Friction(0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0)  # contacts only, unrelaxed
+                                 p.relaxation, p.cohesion * p.dt**2, p.cohesion_gap * p.radius)  # fmt: skip
+        self._stabilize = Friction(0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0)  # contacts only, unrelaxed
         moved = int(FLAG_MOVED | FLAG_GRAINS_STALE)
         self._rules = {settle: VelocityRule(p.max_speed, p.sleep_speed, moved, int(settle), int(FLAG_RESTING),
                                             int(FLAG_ASLEEP), p.rest_tolerance)
@@ -81,6 +81,11 @@ class Solver:
         self._box = (np.zeros(3), np.zeros(3))
         self._valid = False
         self.n_builds = 0
+
+    def set_cohesion(self, params: SimParams) -> None:
+        """Take ``params``' cohesion (the other parameters stay as built)."""
+        self.params = params
+        self.friction = self.friction._replace(bond=params.cohesion * params.dt**2)
 
     # ------------------------------------------------------------------ substep
     def substep(self, dt: float, gravity: np.ndarray, bucket: Bucket | None, settle: bool) -> float:

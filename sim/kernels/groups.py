@@ -47,7 +47,7 @@ class BucketPose(NamedTuple):
 
 
 class Friction(NamedTuple):
-    """Coulomb friction coefficients (dimensionless) per kind of contact, and the Jacobi relaxation."""
+    """Coulomb friction coefficients (dimensionless) per kind of contact, the Jacobi relaxation, the cohesive bond."""
 
     mu_s: float
     """Particle-particle static."""
@@ -63,6 +63,11 @@ class Friction(NamedTuple):
     """Against the bucket, kinetic."""
     omega: float
     """Over-relaxation factor of the averaged particle correction."""
+    bond: float
+    """Cohesion times the substep squared [kg/m] (0: no bonds): a bond pulls its pair together by at
+    most ``bond * rest^2 * (w_i + w_j)`` [m] per substep (strength c * rest^2 over dt^2)."""
+    bond_gap: float
+    """A pair closer than its rest distance plus this at the start of a substep is bonded [m]."""
 
 
 class Contacts(NamedTuple):
@@ -78,6 +83,8 @@ class Contacts(NamedTuple):
     """Normal correction of each contact so far this substep [m], (>= n, L)."""
     tangent: np.ndarray
     """Friction applied by each contact so far this substep [m], (>= n, L)."""
+    pulled: np.ndarray
+    """Cohesive pull of each contact so far this substep [m], (>= n, L)."""
     frozen: np.ndarray
     """1 where a particle sits this substep out at its start position, (>= n,) uint8
     (``sim.kernels.pbd.mark_frozen``)."""

@@ -66,46 +66,82 @@ def _friction(sx, sy, sz, nx, ny, nz, normal_sum, friction_sum, mu_s, mu_k):
 
 
 @njit(inline="always")
-def _contact(i, a, p, slip, wi, pos, ref, inv_mass, contacts, acc_n, acc_t, friction, mu_s, mu_k, reset):
+def _adhesion(i, j, rest, wi, wj, ref, mu):
+    """The strength of the bond of ``i`` and ``j`` this substep, as a relative correction [m]; 0: not bonded.
+
+    Bonded when the pair was within ``rest + mu.bond_gap`` at the start of the substep (``ref``):
+    ``mu.bond * rest^2 * (w_i + w_j)``, the bond's tensile strength c * rest^2 times dt^2 (w_i + w_j).
+    """
+    rx = ref[i, 0] - ref[j, 0]
+    ry = ref[i, 1] - ref[j, 1]
+    rz = ref[i, 2] - ref[j, 2]
+    reach = rest + mu.bond_gap
+    if rx * rx + ry * ry + rz * rz > reach * reach:
+        return 0.0
+    return mu.bond * rest * rest * (wi + wj)
+
+
+@njit(inline="always")
+def _contact(i, a, p, slip, wi, pos, ref, inv_mass, contacts, acc_n, acc_t, acc_p, friction, mu, reset):
     """Slot ``a`` of particle ``i``'s contact list, for ``i`` at ``p`` = (px, py, pz) [m].
 
     ``slip`` is i's displacement since ``ref`` [m]. The slot's accumulators in ``contacts``
-    collect its normal correction and friction over the substep (restarted with ``reset``).
-    Returns (active, cx, cy, cz): the correction before averaging.
+    collect its normal correction, friction and cohesive pull over the substep (restarted with
+    ``reset``). With ``friction`` and cohesion (``mu.bond`` > 0) a bonded pair (:func:`_adhesion`)
+    apart is pulled back to contact, by at most the bond's strength over the substep in all, and
+    the bond's strength adds to the normal correction that bounds the pair's friction (adhesion
+    presses the contact). Returns (active, cx, cy, cz): the correction before averaging.
     """
     j = contacts.row[i, a]
     rest = contacts.rest[i, a]
     if reset:
         acc_n[i, a] = 0.0
         acc_t[i, a] = 0.0
+        if mu.bond > 0.0:
+            acc_p[i, a] = 0.0
     dx = p[0] - pos[j, 0]
     dy = p[1] - pos[j, 1]
     dz = p[2] - pos[j, 2]
     d2 = dx * dx + dy * dy + dz * dz
+    adhesion = 0.0
+    if friction and mu.bond > 0.0:
+        adhesion = _adhesion(i, j, rest, wi, inv_mass[j], ref, mu)
+    share = wi / (wi + inv_mass[j])
     if d2 >= rest * rest:
-        return False, 0.0, 0.0, 0.0
-    if d2 > 0.0:
+        if adhesion <= 0.0 or d2 <= 0.0:
+            return False, 0.0, 0.0, 0.0
         dist = math.sqrt(d2)
+        pull = min(dist - rest, max(adhesion - acc_p[i, a], 0.0))
+        acc_p[i, a] += max(pull, 0.0)
         nx = dx / dist
         ny = dy / dist
         nz = dz / dist
-    else:  # coincident centres: separate along z, the lower index going down
-        dist = 0.0
-        nx = 0.0
-        ny = 0.0
-        nz = 1.0 if i > j else -1.0
-    depth = rest - dist
-    share = wi / (wi + inv_mass[j])
-    cx = share * depth * nx
-    cy = share * depth * ny
-    cz = share * depth * nz
+        cx = -share * pull * nx
+        cy = -share * pull * ny
+        cz = -share * pull * nz
+    else:
+        if d2 > 0.0:
+            dist = math.sqrt(d2)
+            nx = dx / dist
+            ny = dy / dist
+            nz = dz / dist
+        else:  # coincident centres: separate along z, the lower index going down
+            dist = 0.0
+            nx = 0.0
+            ny = 0.0
+            nz = 1.0 if i > j else -1.0
+        depth = rest - dist
+        cx = share * depth * nx
+        cy = share * depth * ny
+        cz = share * depth * nz
+        if friction:
+            acc_n[i, a] += depth
     if friction:
-        acc_n[i, a] += depth
         fx, fy, fz, applied = _friction(
             slip[0] - (pos[j, 0] - ref[j, 0]),
             slip[1] - (pos[j, 1] - ref[j, 1]),
             slip[2] - (pos[j, 2] - ref[j, 2]),
-            nx, ny, nz, acc_n[i, a], acc_t[i, a], mu_s, mu_k,
+            nx, ny, nz, acc_n[i, a] + adhesion, acc_t[i, a], mu.mu_s, mu.mu_k,
         )  # fmt: skip
         acc_t[i, a] += applied
         cx += share * fx
@@ -138,15 +174,16 @@ def _particle_correction(i, pos, ref, inv_mass, contacts, friction, mu, first):
     reset = friction and first  # the accumulators start afresh every substep
     acc_n = contacts.normal
     acc_t = contacts.tangent
+    acc_p = contacts.pulled
     for a in range(contacts.count[i]):
         active, dx, dy, dz = _contact(i, a, (px, py, pz), slip, wi, pos, ref, inv_mass, contacts, acc_n, acc_t,
-                                      friction, mu.mu_s, mu.mu_k, reset)  # fmt: skip
+                                      acc_p, friction, mu, reset)  # fmt: skip
         if active:
             cx += dx
             cy += dy
             cz += dz
             nc += 1
-        elif friction and acc_n[i, a] > 0.0:  # active earlier in the substep: still shares the average
+        elif friction and (acc_n[i, a] > 0.0 or (mu.bond > 0.0 and acc_p[i, a] > 0.0)):  # acted earlier: averaged
             nc += 1
     if nc == 0:
         return 0.0, 0.0, 0.0
@@ -353,7 +390,7 @@ def _push_out(i, p, ri, walls, col, pose, ball):
     px, py, pz = p
     for _ in range(3):
         qx, qy, qz = _collide_point(i, (px, py, pz), ri, walls.normal, False, False, walls, col, pose, ball, pose,
-                                    Friction(0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0))  # fmt: skip
+                                    Friction(0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0))  # fmt: skip
         moved = qx != px or qy != py or qz != pz
         px, py, pz = qx, qy, qz
         if not moved:
