@@ -1,4 +1,4 @@
-"""``GranEnv/Excavate-v0``: dig soil with a bucket and dump it into a zone, seen as an HR heightmap."""
+"""The gran-env environment: a bucket digs granular soil for a task (dump, trench, level), seen as an HR heightmap."""
 
 from __future__ import annotations
 
@@ -39,14 +39,18 @@ STATE_CONFIG_FIELDS = ("task", "soil", "scale", "hr_per_lr", "adaptive", "frame_
 
 
 class ExcavationEnv(gym.Env, EzPickle):
-    """Excavate soil from a bin and dump it into a truck bed, on a granular PBD simulator.
+    """Excavate soil from a bin with a bucket for a task, on a granular PBD simulator.
 
     ## Description
-    A bed of granular soil (position-based-dynamics sand with Coulomb friction, ``sim``) lies
-    in a bin. Beyond a divider wall is a dump zone. The agent moves a kinematic excavator
-    bucket (an open box): it must fill it, lift it over the divider and tip the soil into the
-    zone. Terrain (two random mounds, gentle noise) and soil (friction, density) are drawn
-    from the seed at every reset.
+    A bed of granular soil (position-based-dynamics sand with Coulomb friction and, in cohesive
+    soils, cohesion; ``sim``) lies in a bin. Beyond a divider wall is a dump zone. The agent
+    moves a kinematic excavator bucket (an open box). The task (``config.task``,
+    :mod:`gran_env.tasks`): ``dump`` (``GranEnv/Excavate``): fill the bucket, lift it over the
+    divider and tip the soil into the zone; ``trench`` (``GranEnv/Trench-v0``): dig a trench to
+    a drawn width, depth and length and put the spoil over the divider; ``level``
+    (``GranEnv/Level-v0``, spatial actions): grade mounds and hollows to a drawn plane. The bed
+    (the task's terrain) and the soil (``config.soil``: friction, cohesion, density) are drawn
+    from the seed at every reset. Below, the dump task; the others in docs/tasks.md.
 
     ## Action Space
     ``Box(-1, 1, (3,), float32)`` (``action_mode="planar"``) or ``(4,)`` (``"spatial"``):
@@ -69,6 +73,8 @@ class ExcavationEnv(gym.Env, EzPickle):
       over heights [0, ``max_height``] (H = W = ``heightmap_size``, 64), first image axis along
       y, second along x; grains in the bucket's load and airborne grains are left out. With
       ``heightmap_format="float32"``: ``Box(0, max_height, (H * W,), float32)`` in metres.
+      With ``observe_target=True`` (every id but ``Excavate-v0``) a second channel holds the
+      task's target height field on the same cells and scale: ``(2, H, W)`` or ``(2 * H * W,)``.
     - ``"bucket"``: ``Box(-1, 1, (11,), float32)``:
 
     | Num | meaning | scaled from |
@@ -78,16 +84,18 @@ class ExcavationEnv(gym.Env, EzPickle):
     | 4-6 | velocity x, y, z | / max_speed |
     | 7 | pitch rate | / max_pitch_rate |
     | 8 | load: mass in bucket / nominal load | clipped to [0, 1] |
-    | 9 | dumped mass / target | clipped to [0, 1] |
+    | 9 | task progress (dump: dumped mass / target) | clipped to [0, 1] |
     | 10 | time left in the episode | 1 at reset, 0 at ``episode_steps`` (the ``TimeLimit``) |
 
     ## Rewards
     With T the target mass (``target_loads`` nominal bucket loads):
     ``r = dump_weight * d(dumped) / T + carry_weight * d(in_bucket) / T
     - spill_weight * d(spilled) / T - effort_weight * mean(a^2) + success_bonus * [target reached]
-    + progress_weight * d(load * progress) / T`` (the last, a potential-based shaping, is off by
-    default).
-    ``info["reward_terms"]`` holds every term; they sum to the reward.
+    + progress_weight * d(load * progress) / T`` (the last a potential-based shaping; 0 turns it
+    off). Trench and level tasks: ``error_weight`` times the decrease of the task's error (1 at
+    reset, 0 when done) plus their own terms (:mod:`gran_env.rewards`).
+    ``info["reward_terms"]`` holds every term; they sum to the reward; ``info["is_success"]`` is
+    the task's success.
 
     ## Starting State
     A close-packed bed cut at a random surface, not settled (it compresses under gravity during
@@ -109,7 +117,8 @@ class ExcavationEnv(gym.Env, EzPickle):
     the time-left observation counts down over.
 
     ## Version History
-    - v0: first version.
+    - v1 (``Excavate``): the heightmap's second channel, the target height field.
+    - v0: first version; ``Trench-v0`` and ``Level-v0`` start at v0 with the target channel.
     """
 
     metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 10}
@@ -205,7 +214,7 @@ class ExcavationEnv(gym.Env, EzPickle):
         self.sim.grains_every_frame = cfg.grain_update == "frame"
         b = self.sim.bucket
         assert self.workspace.allows(b.position, b.pitch), "the start pose must lie in the workspace"
-        heights = self._heights()
+        heights = self.site_heights()
         self.task.reset(self.sim, self.layout, cfg, self.grid, heights)
         self._measured = self.task.measure(self.sim, heights)
         self._steps = 0
@@ -259,7 +268,7 @@ class ExcavationEnv(gym.Env, EzPickle):
             info["diverged"] = True
             return obs, 0.0, True, False, info
         clock.lap(None)
-        heights = self._heights()
+        heights = self.site_heights()
         clock.lap("observation")
         self._measured = self.task.measure(self.sim, heights)
         reward, terms = self.task.reward(before, self._measured, a)
@@ -379,7 +388,7 @@ class ExcavationEnv(gym.Env, EzPickle):
         except (ValueError, KeyError, IndexError, TypeError) as err:
             raise ValueError(f"set_state(): the state does not fit this env: {err}") from err
         self.sim = target
-        self._measured = self.task.measure(self.sim, self._heights())
+        self._measured = self.task.measure(self.sim, self.site_heights())
         self._steps = int(np.asarray(state["steps"]))
         self._diverged = bool(np.asarray(state["diverged"]))
         self._last_obs = None
@@ -425,8 +434,14 @@ class ExcavationEnv(gym.Env, EzPickle):
         if n:
             numba.set_num_threads(min(n, numba.config.NUMBA_NUM_THREADS))
 
-    def _heights(self) -> np.ndarray:
-        """The site's heightmap on :attr:`grid`, (nx, ny) [m]."""
+    def site_heights(self) -> np.ndarray:
+        """The site's heightmap now on :attr:`grid` (the observation's cells), (nx, ny) [m], axis 0 along x.
+
+        Raises:
+            sim.SimulationError: the heightmap is not finite.
+        """
+        if self.sim is None:
+            raise RuntimeError("call reset() before site_heights()")
         h = self.sim.heightmap(self.grid.bounds, self.grid.shape)
         if not np.all(np.isfinite(h)):
             raise sim.SimulationError("non-finite heightmap")

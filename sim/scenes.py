@@ -181,8 +181,11 @@ def vertical_cut(params: SimParams, rng: np.random.Generator, height: float = 0.
 
 
 def cut_edge(sim: Simulator) -> np.ndarray:
-    """The top edge of a cut facing +x: the mean (x, z) [m] of the LR particles within 1.5 base radii of
-    the greatest x + z (the corner of a standing face; on a slumped one, its toe)."""
+    """The top edge of a cut facing +x, (x, z) [m].
+
+    The mean of the LR particles within 1.5 base radii of the greatest x + z: the corner of a
+    standing face; on a slumped one, its toe.
+    """
     x = sim.lr.x
     reach = x[:, 0] + x[:, 2]
     edge = reach >= reach.max() - 1.5 * sim.params.radius

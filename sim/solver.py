@@ -30,6 +30,13 @@ from sim.state import FLAG_ASLEEP, FLAG_GRAINS_STALE, FLAG_MOVED, FLAG_RESTING, 
 SKIN_FRACTION = 0.45
 
 
+def contact_law(p: SimParams) -> Friction:
+    """The contacts' friction coefficients, relaxation and cohesive bond of ``p`` as the kernels' group."""
+    return Friction(p.friction_static, p.friction_kinetic, p.boundary_friction_static, p.boundary_friction_kinetic,
+                    p.bucket_friction_static, p.bucket_friction_kinetic, p.relaxation, p.cohesion * p.dt**2,
+                    p.cohesion_gap * p.radius)  # fmt: skip
+
+
 class Solver:
     """Runs PBD substeps on a :class:`~sim.state.ParticleState` and owns the solver's buffers.
 
@@ -62,9 +69,7 @@ class Solver:
                                  np.zeros((cap, width)), np.zeros((cap, width)), np.zeros((cap, width)),
                                  np.zeros((cap, width)), np.zeros(cap, dtype=np.uint8))  # fmt: skip
         self.walls = WallContacts(state.held_wall, np.zeros((cap, 7)), np.zeros((cap, 7)))
-        self.friction = Friction(p.friction_static, p.friction_kinetic, p.boundary_friction_static,
-                                 p.boundary_friction_kinetic, p.bucket_friction_static, p.bucket_friction_kinetic,
-                                 p.relaxation, p.cohesion * p.dt**2, p.cohesion_gap * p.radius)  # fmt: skip
+        self.friction = contact_law(p)
         self._stabilize = Friction(0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0)  # contacts only, unrelaxed
         moved = int(FLAG_MOVED | FLAG_GRAINS_STALE)
         self._rules = {settle: VelocityRule(p.max_speed, p.sleep_speed, moved, int(settle), int(FLAG_RESTING),
@@ -83,9 +88,9 @@ class Solver:
         self.n_builds = 0
 
     def set_cohesion(self, params: SimParams) -> None:
-        """Take ``params``' cohesion (the other parameters stay as built)."""
+        """Take ``params``' contact law (its cohesion; the other parameters must equal the built ones')."""
         self.params = params
-        self.friction = self.friction._replace(bond=params.cohesion * params.dt**2)
+        self.friction = contact_law(params)
 
     # ------------------------------------------------------------------ substep
     def substep(self, dt: float, gravity: np.ndarray, bucket: Bucket | None, settle: bool) -> float:

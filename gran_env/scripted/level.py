@@ -75,7 +75,7 @@ class Leveler:
         length, width, _, t = e.layout.bucket
         half = width / 2 + t
         x, y = e.grid.centres
-        area = e.task._cells
+        area = e.task.cells
         out = []
         for sw in self.sweeps():
             (low_dx, _), rear, front = self._offsets(sw.pitch)
@@ -96,7 +96,7 @@ class Leveler:
         the target in its second half, in order along the way, until it is used up.
         """
         e = self.env
-        err = (e._heights() - e.task.target_heights).astype(np.float64)
+        err = (e.site_heights() - e.task.target_heights).astype(np.float64)
         cell = e.grid.cell_area
         best, best_gain = 0, -np.inf
         for k, (first, second, order) in enumerate(self._footprints()):

@@ -41,7 +41,7 @@ class TrenchExcavator(ScriptedExcavator):
 
     def _work_left(self) -> bool:
         e = self.env
-        high = e._heights()[e.task._cells] - float(e.task.episode["floor"]) > e.sim.params.radius
+        high = e.site_heights()[e.task.cells] - float(e.task.episode["floor"]) > e.sim.params.radius
         left = e.measurements["trench_mass"] > 0.1 * float(e.task.episode["trench_mass_at_reset"])
         return bool(np.mean(high) > 0.05 or left)
 

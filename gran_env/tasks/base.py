@@ -115,9 +115,11 @@ class Task(ABC):
     def restore(self, sim, layout, config, grid: MapGrid, episode: dict[str, np.ndarray]) -> None:
         """Take back an :attr:`episode` (from a saved state) on a restored ``sim``.
 
+        A target height field saved on another heightmap size is resampled to ``grid`` (nearest cell).
+
         Raises:
             ValueError: ``episode`` lacks one of :attr:`episode_fields`, has another key or a
-                non-finite value, or its target height field does not have ``grid``'s shape.
+                non-finite value, or its target height field is not 2-D.
         """
         if set(episode) != set(self.episode_fields):
             raise ValueError(f"{type(self).__name__} episode fields are {sorted(self.episode_fields)}, "
@@ -125,9 +127,13 @@ class Task(ABC):
         values = {k: np.array(v, dtype=np.float64) for k, v in episode.items()}
         if not all(np.all(np.isfinite(v)) for v in values.values()):
             raise ValueError(f"{type(self).__name__} episode fields must be finite")
-        if values["target_heights"].shape != tuple(grid.shape):
-            got = values["target_heights"].shape
-            raise ValueError(f"target_heights must have shape {tuple(grid.shape)}, got {got}")
+        target = values["target_heights"]
+        if target.ndim != 2 or min(target.shape) < 1:
+            raise ValueError(f"target_heights must be a (nx, ny) height field, got shape {target.shape}")
+        if target.shape != tuple(grid.shape):  # another heightmap size: the nearest saved cell of each cell
+            ix = (np.arange(grid.shape[0]) + 0.5) * target.shape[0] // grid.shape[0]
+            iy = (np.arange(grid.shape[1]) + 0.5) * target.shape[1] // grid.shape[1]
+            values["target_heights"] = target[np.ix_(ix.astype(int), iy.astype(int))]
         self.episode = values
         self.prepare(sim, layout, config, grid)
 

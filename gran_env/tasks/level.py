@@ -91,16 +91,16 @@ class LevelTask(Task):
         self.prepare(sim, layout, config, grid)
 
     def prepare(self, sim, layout, config, grid: MapGrid) -> None:
-        """The graded area's cells and the base radius."""
+        """The graded area's cells (``cells``, (nx, ny) bool) and the base radius."""
         super().prepare(sim, layout, config, grid)
         area = self.episode["area"]
-        self._cells = grid.box(area[:2], area[2:])
+        self.cells = grid.box(area[:2], area[2:])
         self._radius = sim.params.radius
 
     def measure(self, sim, heights: np.ndarray) -> dict[str, float]:
         """The four masses, the spoil and the level error (see the class docstring)."""
         masses = mass_parts(sim, self.layout)
-        err = heights[self._cells] - self.episode["target_heights"][self._cells]
+        err = heights[self.cells] - self.episode["target_heights"][self.cells]
         rms = float(np.sqrt(np.mean(err**2)))
         return {**masses, "spoil": masses["mass_dumped"] + masses["mass_spilled"], "level_rms": rms,
                 "level_error": rms / float(self.episode["level_rms_at_reset"])}  # fmt: skip

@@ -80,10 +80,10 @@ class TrenchTask(Task):
             raise RuntimeError("the trench's footprint holds no soil above its floor")
 
     def prepare(self, sim, layout, config, grid: MapGrid) -> None:
-        """The footprint's cells and the base radius."""
+        """The footprint's cells (``cells``, (nx, ny) bool) and the base radius."""
         super().prepare(sim, layout, config, grid)
         fp = self.episode["footprint"]
-        self._cells = grid.box(fp[:2], fp[2:])
+        self.cells = grid.box(fp[:2], fp[2:])
         self._radius = sim.params.radius
 
     def _trench_mass(self, sim) -> float:
@@ -97,7 +97,7 @@ class TrenchTask(Task):
     def measure(self, sim, heights: np.ndarray) -> dict[str, float]:
         """The four masses and the trench's measures (see the class docstring)."""
         masses = mass_parts(sim, self.layout)
-        err = heights[self._cells] - float(self.episode["floor"])
+        err = heights[self.cells] - float(self.episode["floor"])
         trench_mass = self._trench_mass(sim)
         m0 = float(self.episode["trench_mass_at_reset"])
         spoil = masses["mass_dumped"] + masses["mass_spilled"]

@@ -485,7 +485,7 @@ def test_info_is_deterministic_and_timings_are_opt_in(make_env):
 def test_grains_once_per_step_keep_the_lr_run_and_the_heightmap_while_the_bucket_digs_in():
     """grain_update="step": bit-identical LR particles, heightmap within half a base radius RMS of "frame".
 
-    Over the scripted policy's approach, lowering and drag (its first 10 steps); once it curls
+    Over the scripted policy's approach, lowering and its first 3 drag steps; once it curls
     and carries a load the grains around the moving bucket differ more (docs/performance.md).
     """
     from gran_env.scripted import ScriptedExcavator
@@ -495,8 +495,12 @@ def test_grains_once_per_step_keep_the_lr_run_and_the_heightmap_while_the_bucket
         env.reset(seed=0)
     policy = ScriptedExcavator(envs["frame"])
     radius = envs["frame"].unwrapped.sim.params.radius
-    for _ in range(10):
+    dragged = 0
+    for _ in range(40):
+        if dragged == 3:
+            break
         action = policy.act()
+        dragged += policy.phase == "drag"
         (obs_f, *_), (obs_s, *_) = (env.step(action) for env in envs.values())
         sims = [env.unwrapped.sim for env in envs.values()]
         np.testing.assert_array_equal(sims[0].lr.x, sims[1].lr.x)

@@ -143,7 +143,7 @@ def test_the_trench_target_is_its_floor_over_the_footprint_and_the_bed_elsewhere
     ep = e.task.episode
     x0, x1, y0, y1 = ep["footprint"]
     cells = e.grid.box((x0, x1), (y0, y1))
-    heights = e._heights()
+    heights = e.site_heights()
     assert cells.sum() > 20
     np.testing.assert_array_equal(e.task.target_heights[cells], float(ep["floor"]))
     assert float(ep["floor"]) == pytest.approx(heights[cells].mean() - float(ep["depth"]), abs=0.01)
@@ -164,7 +164,7 @@ def test_the_level_target_is_a_plane_over_the_area_a_cut_below_the_mean(make):
     x, _ = e.grid.centres
     np.testing.assert_allclose(e.task.target_heights[cells], z0 + slope * (x[cells] - x_mid), atol=1e-12)
     r = e.sim.params.radius
-    cut = e._heights()[cells].mean() - e.task.target_heights[cells].mean()
+    cut = e.site_heights()[cells].mean() - e.task.target_heights[cells].mean()
     assert 0.4 * r <= cut <= 1.1 * r  # the drawn cut, less what the bed settled since the reset
     assert abs(slope) <= 0.06 and info["level_error"] == pytest.approx(1.0, abs=1e-6)
     assert info["level_rms"] > 1.5 * r and not info["success"]
@@ -174,7 +174,7 @@ def test_the_excavate_target_moves_the_target_volume_from_the_bin_to_the_zone(ma
     env = make("GranEnv/Excavate-v1")
     env.reset(seed=0)
     e = env.unwrapped
-    heights = e._heights()
+    heights = e.site_heights()
     change = (e.task.target_heights - heights) * e.grid.cell_area
     volume = e.task.target / (0.6 * e.sim.params.density)
     lay = e.layout
