@@ -92,6 +92,8 @@ class ExcavationConfig:
     # --- observation ---------------------------------------------------------------------------
     heightmap_size: int = bounded_int(64, 36, 256)
     """Heightmap side H = W in cells."""
+    observe_force: bool = False
+    """Add the force and torque of the soil on the bucket (the step's mean, scaled) to the bucket vector."""
     heightmap_format: Literal["uint8", "float32"] = "uint8"
     """``uint8``: a (1, H, W) image over [0, ``max_height``]; ``float32``: a flat (H * W,) vector [m]."""
 
@@ -128,7 +130,7 @@ class ExcavationConfig:
 
     def __post_init__(self) -> None:
         validate_fields(self)
-        for name in ("adaptive", "observe_target", "report_timings"):
+        for name in ("adaptive", "observe_target", "observe_force", "report_timings"):
             value = getattr(self, name)
             if isinstance(value, np.bool_):
                 object.__setattr__(self, name, bool(value))

@@ -21,8 +21,15 @@ from gran_env.site import Layout, Workspace, build_site
 from gran_env.tasks import TASKS, MapGrid, Task
 from sim import rng_state
 
-#: Length of the bucket observation vector.
+#: Length of the bucket observation vector (``observe_force`` adds :data:`FORCE_OBS`).
 BUCKET_OBS = 11
+
+#: Entries ``observe_force`` adds to the bucket vector: the force (3) and torque (3) on the bucket.
+FORCE_OBS = 6
+
+#: The force on the bucket is observed over this many nominal loads' weight, the torque over that
+#: times the bucket's length (then clipped to [-1, 1]).
+FORCE_SCALE_LOADS = 10.0
 
 #: The keys of ``info["timings_ms"]`` (with ``report_timings``): the simulator's phases
 #: (:data:`sim.PHASES`, summed over the step's frames), ``task`` (measuring the masses and the
@@ -173,11 +180,13 @@ class ExcavationEnv(gym.Env, EzPickle):
         else:
             hm_space = spaces.Box(0.0, self.layout.max_height, (channels * n * n,), np.float32)
         self.observation_space = spaces.Dict(
-            {"heightmap": hm_space, "bucket": spaces.Box(-1.0, 1.0, (BUCKET_OBS,), np.float32)}
+            {"heightmap": hm_space,
+             "bucket": spaces.Box(-1.0, 1.0, (BUCKET_OBS + (FORCE_OBS if cfg.observe_force else 0),), np.float32)}
         )
         self._spatial = cfg.action_mode == "spatial"
         self.action_space = spaces.Box(-1.0, 1.0, (4 if self._spatial else 3,), np.float32)
         self.sim: sim.Simulator | None = None
+        self._wrench = np.zeros(6)  # the last step's mean force [N] and torque [N m] on the bucket
         self._measured: dict | None = None
         self._steps = 0
         self._window = None
@@ -219,6 +228,7 @@ class ExcavationEnv(gym.Env, EzPickle):
         self._measured = self.task.measure(self.sim, heights)
         self._steps = 0
         self._diverged = False
+        self._wrench[:] = 0.0
         obs = self._get_obs(heights)
         info = self._get_info({})
         if self.render_mode == "human":
@@ -249,11 +259,15 @@ class ExcavationEnv(gym.Env, EzPickle):
         before = self._measured
         b = self.sim.bucket
         diverged = False
+        self._wrench[:] = 0.0
         try:
             for _ in range(cfg.frames_per_step):
                 v, r = self.workspace.limit(b.position, b.pitch, vel, rate, cfg.frame_dt)
                 b.set_velocity(v, r)
                 self.sim.step(1)
+                force, torque = self.sim.bucket_wrench()
+                self._wrench[:3] += force / cfg.frames_per_step
+                self._wrench[3:] += torque / cfg.frames_per_step
                 clock.add_frame(self.sim.timings_ms)
             clock.add_grains(self.sim.advance_grains())  # with the bucket's motion of the last frame
             b.set_velocity(np.zeros(3), 0.0)
@@ -466,6 +480,9 @@ class ExcavationEnv(gym.Env, EzPickle):
             [m["mass_in_bucket"] / self.task.nominal_load, self.task.progress(m),
              1.0 - self._steps / self.episode_steps],
         ])  # fmt: skip
+        if cfg.observe_force:
+            weight = FORCE_SCALE_LOADS * self.task.nominal_load * s.params.gravity
+            vec = np.concatenate([vec, self._wrench[:3] / weight, self._wrench[3:] / (weight * lay.bucket[0])])
         obs = {"heightmap": img, "bucket": np.clip(vec, -1.0, 1.0).astype(np.float32)}
         self._last_obs = obs
         return obs
@@ -478,6 +495,8 @@ class ExcavationEnv(gym.Env, EzPickle):
         info.update(
             success=success,
             is_success=success,
+            bucket_force=self._wrench[:3].copy(),
+            bucket_torque=self._wrench[3:].copy(),
             n_lr=st["n_lr"],
             n_hr=st["n_hr"],
             reward_terms=dict(terms),

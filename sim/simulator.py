@@ -97,6 +97,7 @@ class Simulator:
         self.time = 0.0
         self.frame = 0
         self.timings_ms = dict.fromkeys(PHASES, 0.0)
+        self._wrench = np.zeros(6)  # the last frame's bucket_wrench
         self.hr: HRParticles | None = None
         self._hr_force = True
         self.grains_every_frame = True
@@ -217,9 +218,21 @@ class Simulator:
         for _ in range(int(frames)):
             self._frame()
 
+    def bucket_wrench(self) -> tuple[np.ndarray, np.ndarray]:
+        """The force [N] (3,) and torque [N m] (3,) of the soil on the bucket in the last frame.
+
+        Averaged over the frame's substeps; the torque is about the bucket origin; zeros without a
+        bucket or before a frame. The load (particles over the bucket's floor, up to any height)
+        counts by its momentum balance, every other particle by the bucket's corrections of it
+        (docs/method.md#the-force-on-the-bucket).
+        """
+        w = self._wrench
+        return w[:3].copy(), w[3:].copy()
+
     def _frame(self) -> None:
         p = self.params
         t_start = time.perf_counter()
+        self.solver.wrench[:] = 0.0
         t_ns = 0.0
         if self.controller is not None:
             self.controller(self)
@@ -238,6 +251,7 @@ class Simulator:
             self.settle_pending = False
         self.time += p.frame_dt
         self.frame += 1
+        np.multiply(self.solver.wrench, 1.0 / p.substeps, out=self._wrench)
         if not all_finite(self.state.x, self.state.n):
             raise SimulationError(f"non-finite LR positions at frame {self.frame}; lower frame_dt or speeds")
         t_pass = 0.0

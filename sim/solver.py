@@ -12,6 +12,7 @@ from sim.kernels.held import attach_held, permute_held
 from sim.kernels.neighbors import permute_particles
 from sim.kernels.pbd import (
     VelocityRule,
+    add_bucket_wrench,
     bounding_box,
     jacobi_pass,
     mark_frozen,
@@ -37,6 +38,10 @@ def contact_law(p: SimParams) -> Friction:
                     p.cohesion_gap * p.radius)  # fmt: skip
 
 
+#: Height of the load's box over the bucket floor in :func:`add_bucket_wrench` [m]: unbounded in effect.
+LOAD_TOP = 1e6
+
+
 class Solver:
     """Runs PBD substeps on a :class:`~sim.state.ParticleState` and owns the solver's buffers.
 
@@ -51,6 +56,8 @@ class Solver:
             at the last build. margin: that extra distance [m]. n_builds: list builds so far.
         contacts: the contact lists (neighbour lists plus held contacts) with their accumulators.
         walls: held collider distances and per-collider accumulators.
+        wrench: force [N] and torque [N m] (about the bucket origin) of the particles on the bucket,
+            summed over the substeps since the owner last zeroed it, (6,).
     """
 
     def __init__(self, params: SimParams, state: ParticleState, colliders: Colliders, max_radius: float) -> None:
@@ -68,7 +75,7 @@ class Solver:
         self.contacts = Contacts(np.zeros((cap, width), dtype=np.int32), np.zeros(cap, dtype=np.int64),
                                  np.zeros((cap, width)), np.zeros((cap, width)), np.zeros((cap, width)),
                                  np.zeros((cap, width)), np.zeros(cap, dtype=np.uint8))  # fmt: skip
-        self.walls = WallContacts(state.held_wall, np.zeros((cap, 7)), np.zeros((cap, 7)))
+        self.walls = WallContacts(state.held_wall, np.zeros((cap, 7)), np.zeros((cap, 7)), np.zeros((cap, 3)))
         self.friction = contact_law(p)
         self._stabilize = Friction(0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0)  # contacts only, unrelaxed
         moved = int(FLAG_MOVED | FLAG_GRAINS_STALE)
@@ -86,6 +93,9 @@ class Solver:
         self._box = (np.zeros(3), np.zeros(3))
         self._valid = False
         self.n_builds = 0
+        self.wrench = np.zeros(6)
+        self._x_solve = np.zeros((cap, 3))  # positions before the constraints, for the wrench
+        self._load = np.zeros(6)
 
     def set_cohesion(self, params: SimParams) -> None:
         """Take ``params``' contact law (its cohesion; the other parameters must equal the built ones')."""
@@ -112,12 +122,23 @@ class Solver:
         mark_frozen(s.x, s.x_pred, s.flags, n, s.radius, self.contacts, self.colliders, end, self.margin,
                     self._freeze_bits, self.contacts.frozen)  # fmt: skip
         self._stabilize_start(start)
+        if bucket is not None:  # where gravity and the velocity take each particle, held velocity aside
+            keep = dt / (1.0 + self.params.damping * dt)
+            np.multiply(s.v_held[:n], -keep, out=self._x_solve[:n])
+            np.add(self._x_solve[:n], s.x_pred[:n], out=self._x_solve[:n])
         solve_iterations(self.params.iterations, s.x_pred, s.x_prev, s.correction, n, s.radius, s.inv_mass,
                          self.contacts, self.walls, self.colliders, end, motion, self.friction)  # fmt: skip
         update_velocities(s.x, s.x_prev, s.x_pred, s.v, s.v_held, s.flags, n, dt,
                           self._rules[FLAG_SETTLE if settle else 0], self._v_start, s.radius, self.walls,
                           self.colliders, end, self.contacts.frozen)  # fmt: skip
         if bucket is not None:
+            # the load: over the bucket's floor, from its back to a base radius past its front edge (a
+            # particle resting on the edge), up to any height (a heap above the rim rests on the
+            # load; a particle in flight adds nothing)
+            front = bucket.length + self.params.radius
+            self._load[:] = (front / 2, 0.0, LOAD_TOP / 2, front / 2, bucket.width / 2, LOAD_TOP / 2)
+            add_bucket_wrench(s.x, self._x_solve, s.mass, self.walls.bucket, self.contacts.frozen, n, dt, end,
+                              self._load, self.wrench)  # fmt: skip
             bucket.end_substep()
         return t_lists
 

@@ -102,6 +102,9 @@ class WallContacts(NamedTuple):
     """Normal correction per slot this substep [m], (>= n, 7)."""
     tangent: np.ndarray
     """Friction per slot this substep [m], (>= n, 7)."""
+    bucket: np.ndarray
+    """The bucket's corrections of the particle (normal and friction) summed over the substep's
+    solver passes [m], (>= n, 3) (``sim.kernels.pbd.add_bucket_wrench``)."""
 
 
 class Held(NamedTuple):

@@ -265,10 +265,13 @@ def _collide_point(i, p, ri, ref, friction, first, walls, col, pose, ball, motio
     px, py, pz = p
     wall_n = walls.normal
     wall_t = walls.tangent
+    push = walls.bucket
     if friction and first:
         for a in range(7):
             wall_n[i, a] = 0.0
             wall_t[i, a] = 0.0
+        for a in range(3):
+            push[i, a] = 0.0
     reach = ri
     for slot in range(6):
         reach = max(reach, walls.held[i, slot])
@@ -313,6 +316,10 @@ def _collide_point(i, p, ri, ref, friction, first, walls, col, pose, ball, motio
             ux += fx
             uy += fy
             uz += fz
+            if slot == 6:
+                push[i, 0] += ux
+                push[i, 1] += uy
+                push[i, 2] += uz
         px += ux
         py += uy
         pz += uz
@@ -566,6 +573,54 @@ def update_velocities(x, x_prev, x_pred, v, v_held, flags, n, dt, rule, v_start,
             flags[i] |= rule.moved
         for a in range(3):
             x[i, a] = x_pred[i, a]
+
+
+@njit()
+def add_bucket_wrench(x, x_solve, mass, push, frozen, n, dt, pose, load, out):
+    """Add the force [N] and torque [N m] of the particles on the bucket over one substep to ``out`` (6,).
+
+    A particle whose end position ``x`` [m] is in ``load`` (a body-frame box, centre and half
+    extents [m], (6,): the bucket's inner volume and the space above it) is part of the load: the bucket carries it with
+    ``mass * (x - x_solve) / dt^2``, ``x_solve`` being where gravity and its velocity (not a
+    sleeping particle's held velocity, the solver's unconverged rest) took it before the
+    constraints: the momentum balance of the load, which the solver's averaged contacts do not
+    keep pair by pair. Another particle the bucket pushed (``push``, its summed
+    corrections, :class:`~sim.kernels.groups.WallContacts`; not a ``frozen`` one, which sat the
+    substep out and kept an older sum) feels ``mass * push / dt^2``. The
+    bucket feels the opposite, at the particle's centre; the torque is about the bucket origin
+    ``pose.trans``. A serial sum: the same order, the same result.
+    """
+    rot = pose.rot
+    o = pose.trans
+    k = 1.0 / (dt * dt)
+    for i in range(n):
+        dx = x[i, 0] - o[0]
+        dy = x[i, 1] - o[1]
+        dz = x[i, 2] - o[2]
+        inside = True
+        for a in range(3):
+            q = rot[0, a] * dx + rot[1, a] * dy + rot[2, a] * dz - load[a]
+            inside = inside and abs(q) <= load[3 + a]
+        if inside:
+            ux = x[i, 0] - x_solve[i, 0]
+            uy = x[i, 1] - x_solve[i, 1]
+            uz = x[i, 2] - x_solve[i, 2]
+        elif not frozen[i] and (push[i, 0] != 0.0 or push[i, 1] != 0.0 or push[i, 2] != 0.0):
+            ux = push[i, 0]
+            uy = push[i, 1]
+            uz = push[i, 2]
+        else:
+            continue
+        s = -mass[i] * k
+        fx = s * ux
+        fy = s * uy
+        fz = s * uz
+        out[0] += fx
+        out[1] += fy
+        out[2] += fz
+        out[3] += dy * fz - dz * fy
+        out[4] += dz * fx - dx * fz
+        out[5] += dx * fy - dy * fx
 
 
 @pnjit()

@@ -527,3 +527,29 @@ def test_reset_frees_the_old_simulator_without_the_garbage_collector(adaptive):
         gc.enable()
     env.step(env.action_space.sample())  # the new simulator works
     env.close()
+
+
+def test_info_carries_the_force_on_the_bucket_and_observe_force_adds_it_to_the_bucket_vector(make_env):
+    """Held still over the zone with a scripted load, the bucket reads the load's weight (within 10 %)."""
+    from gran_env.excavation_env import BUCKET_OBS, FORCE_OBS, FORCE_SCALE_LOADS
+    from gran_env.scripted import ScriptedExcavator
+
+    env = make_env(observe_force=True)
+    assert env.observation_space["bucket"].shape == (BUCKET_OBS + FORCE_OBS,)
+    obs, info = env.reset(seed=0)
+    assert not info["bucket_force"].any() and not info["bucket_torque"].any() and not obs["bucket"][BUCKET_OBS:].any()
+    policy = ScriptedExcavator(env)
+    while policy.phase != "dump":
+        obs, _, _, _, info = env.step(policy.act())
+    for _ in range(10):
+        obs, _, _, _, info = env.step(np.zeros(3, dtype=np.float32))
+    e = env.unwrapped
+    b, r = e.sim.bucket, e.sim.params.radius
+    q = b.to_body(e.sim.lr.x)
+    near = ((q[:, 0] >= -b.thickness - r) & (q[:, 0] <= b.length + 2 * r)
+            & (np.abs(q[:, 1]) <= b.width / 2 + b.thickness + 2 * r) & (q[:, 2] >= -b.thickness - 2 * r))  # fmt: skip
+    weight = e.sim.lr.mass[near].sum() * e.sim.params.gravity
+    assert info["bucket_force"][2] == pytest.approx(-weight, rel=0.1) and weight > 0
+    scale = FORCE_SCALE_LOADS * e.task.nominal_load * e.sim.params.gravity
+    np.testing.assert_allclose(obs["bucket"][BUCKET_OBS:BUCKET_OBS + 3], info["bucket_force"] / scale, rtol=1e-6)
+    assert env.observation_space.contains(obs)

@@ -6,6 +6,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 from gymnasium.utils.env_checker import check_env as gym_check_env
+from gymnasium.utils.env_checker import data_equivalence
 
 import gran_env
 from gran_env.config import ExcavationConfig
@@ -61,7 +62,7 @@ def test_excavate_v0_keeps_one_channel_and_v1_differs_only_by_the_target(make):
     assert obs0["heightmap"].shape == (1, 64, 64)
     np.testing.assert_array_equal(obs0["heightmap"][0], obs1["heightmap"][0])
     np.testing.assert_array_equal(obs0["bucket"], obs1["bucket"])
-    assert info0 == info1
+    assert data_equivalence(info0, info1, exact=True)
 
 
 @pytest.mark.parametrize("env_id", TARGET_IDS)
@@ -69,7 +70,8 @@ def test_excavate_v0_keeps_one_channel_and_v1_differs_only_by_the_target(make):
 def test_gymnasium_and_sb3_checkers_pass_without_warnings(make, env_id, fmt):
     from stable_baselines3.common.env_checker import check_env
 
-    env = make(env_id, heightmap_format=fmt)
+    soil = "clay" if fmt == "uint8" else "gravel"
+    env = make(env_id, heightmap_format=fmt, observe_force=fmt == "float32", soil=soil)
     with warnings.catch_warnings(record=True) as record:
         warnings.simplefilter("always")
         gym_check_env(env.unwrapped, skip_render_check=True)
@@ -97,7 +99,7 @@ def test_same_seed_same_episode_and_the_masses_add_up_exactly(make, env_id):
     for (o1, r1, i1), (o2, r2, i2) in zip(*runs, strict=True):
         np.testing.assert_array_equal(o1["heightmap"], o2["heightmap"])
         np.testing.assert_array_equal(o1["bucket"], o2["bucket"])
-        assert r1 == r2 and i1 == i2
+        assert r1 == r2 and data_equivalence(i1, i2, exact=True)
 
 
 @pytest.mark.parametrize("env_id", TARGET_IDS)
@@ -118,7 +120,7 @@ def test_get_state_set_state_continues_bit_identically_with_the_episodes_target(
     np.testing.assert_array_equal(other.unwrapped.task.target_heights, env.unwrapped.task.target_heights)
     second = [other.step(a) for a in actions]
     for (o1, r1, *_, i1), (o2, r2, *_, i2) in zip(first, second, strict=True):
-        assert r1 == r2 and i1 == i2
+        assert r1 == r2 and data_equivalence(i1, i2, exact=True)
         np.testing.assert_array_equal(o1["heightmap"], o2["heightmap"])
 
 

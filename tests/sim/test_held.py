@@ -146,7 +146,7 @@ def test_a_held_floor_distance_yields_to_a_bucket_plate_pressing_down():
     plate = np.array([[0.0, 0.0, 0.0, 0.2, 0.2, 0.01]])  # body frame: a horizontal plate 2 cm thick
     col = Colliders(np.zeros(3), np.ones(3), np.zeros((0, 6)), True, plate)
     pose = BucketPose(np.eye(3), np.array([0.5, 0.5, 0.15]))  # plate bottom at z = 0.14
-    walls = WallContacts(np.zeros((2, 6)), np.zeros((2, 7)), np.zeros((2, 7)))
+    walls = WallContacts(np.zeros((2, 6)), np.zeros((2, 7)), np.zeros((2, 7)), np.zeros((2, 3)))
     walls.held[:, 4] = held_floor
     x = np.array([[0.5, 0.5, 0.10], [0.9, 0.9, 0.10]])  # under the plate; clear of it
     project_colliders(x, 2, np.full(2, r), walls, col, pose)
