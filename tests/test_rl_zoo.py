@@ -20,8 +20,12 @@ def _train_ppo():
     return module
 
 
-def test_zoo_hyperparams_are_those_of_the_ppo_example():
-    params = dict(yaml.safe_load(CONF.read_text())[ENV_ID])
+def test_zoo_hyperparams_are_those_of_the_ppo_example_for_every_id():
+    import gran_env
+
+    conf = yaml.safe_load(CONF.read_text())
+    assert set(conf) == set(gran_env.ENV_IDS) and all(conf[k] == conf[ENV_ID] for k in conf)
+    params = dict(conf[ENV_ID])
     assert params.pop("policy") == "MultiInputPolicy"
     assert params.pop("n_envs") == 2  # train_ppo.py --n-envs default
     assert params.pop("n_timesteps") == 100_000
