@@ -34,7 +34,10 @@ def env_kwargs(args: argparse.Namespace) -> dict:
     The training and periodic-evaluation workers add ``num_threads=1`` (a runtime setting, not part
     of the task); the final evaluation runs in the main process with its thread count.
     """
-    return {} if args.progress_weight is None else {"progress_weight": args.progress_weight}
+    kwargs = json.loads(args.env_kwargs) if args.env_kwargs else {}
+    if not isinstance(kwargs, dict):
+        raise SystemExit(f"--env-kwargs must be a JSON object of env options, got {args.env_kwargs!r}")
+    return kwargs if args.progress_weight is None else {**kwargs, "progress_weight": args.progress_weight}
 
 
 class RandomPolicy:
@@ -189,6 +192,9 @@ def main(argv: list[str] | None = None) -> int:
                     help="env option progress_weight: potential-based shaping toward the dump zone "
                     "(0 = off; default: the env's default); used by the training and every evaluation, "
                     "--evaluate too")
+    ap.add_argument("--env-kwargs", default=None, metavar="JSON",
+                    help='env options as a JSON object, e.g. \'{"spill_weight": 0.5}\'; used by the training '
+                    "and every evaluation, --evaluate too")
     ap.add_argument("--evaluate", metavar="MODEL", help="skip training: evaluate this saved model against the "
                     "random and scripted baselines on --eval-episodes seeded episodes")  # fmt: skip
     args = ap.parse_args(argv)

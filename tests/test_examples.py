@@ -158,6 +158,13 @@ def test_train_ppo_builds_training_and_evaluation_envs_with_the_same_env_kwargs(
     evaluated.clear()
     assert train_ppo.main([*args, "--evaluate", str(out / "final.zip")]) == 0
     assert evaluated == [{}] * 4
+    evaluated.clear()
+    made.clear()
+    assert train_ppo.main([*args, "--env-kwargs", '{"spill_weight": 0.5}', "--progress-weight", "1"]) == 0
+    assert made == [{"num_threads": 1, "spill_weight": 0.5, "progress_weight": 1.0}] * 2
+    assert evaluated == [{"spill_weight": 0.5, "progress_weight": 1.0}] * 4
+    with pytest.raises(SystemExit, match="JSON object"):
+        train_ppo.main([*args, "--env-kwargs", "[1]"])
 
 
 def test_train_ppo_evaluates_through_evaluate_policy_on_episodes_seeded_1000_and_up():
