@@ -62,3 +62,13 @@ def test_no_module_reads_another_objects_private_attributes(path):
             continue
         bad.append(f"{path.relative_to(ROOT)}:{node.lineno} .{node.attr}")
     assert not bad, f"private attributes read from outside their object: {bad}"
+
+
+def test_every_package_is_in_the_wheel():
+    """pyproject.toml lists the packages explicitly: each folder with an ``__init__.py`` must be there."""
+    import tomllib
+
+    listed = set(tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]["packages"])
+    found = {".".join(p.parent.relative_to(ROOT).parts) for top in ("sim", "gran_env")
+             for p in (ROOT / top).rglob("__init__.py")}  # fmt: skip
+    assert found == listed
