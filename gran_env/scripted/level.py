@@ -44,6 +44,7 @@ class Leveler:
         self.sweeps_done = 0
         self.current = None
         self.last = None
+        self._plan = None  # the episode's sweeps and their footprints, made at its first action
 
     def _offsets(self, pitch: float):
         """The bucket's lowest point's (x, z) offset from its origin, and its x reach behind and ahead [m]."""
@@ -99,7 +100,7 @@ class Leveler:
         err = (e.site_heights() - e.task.target_heights).astype(np.float64)
         cell = e.grid.cell_area
         best, best_gain = 0, -np.inf
-        for k, (first, second, order) in enumerate(self._footprints()):
+        for k, (first, second, order) in enumerate(self._plan[1]):
             high = np.maximum(err[first | second], 0.0)
             gain = float(np.sum(high**2))
             volume = float(np.sum(np.maximum(err[first], 0.0))) * cell
@@ -117,9 +118,11 @@ class Leveler:
         e = self.env
         b = e.sim.bucket
         x, y, z = b.position
+        if self._plan is None:
+            self._plan = (self.sweeps(), self._footprints())
         if self.current is None:
             self.current = self.choose()
-        sweep = self.sweeps()[self.current]
+        sweep = self._plan[0][self.current]
         (low_dx, low_dz), _, _ = self._offsets(sweep.pitch)
         z0, slope, x_mid = e.task.episode["plane"]
         ride = self.lift * e.sim.params.radius
