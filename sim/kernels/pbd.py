@@ -251,6 +251,37 @@ def _collider_phi(slot, i, px, py, pz, ri, walls, col, pose, ball):
 
 
 @njit(inline="always")
+def _clear_of_colliders(i, px, py, pz, ri, walls, col, ball):
+    """Whether particle ``i`` at (px, py, pz) is clear of every collider: no slot of :func:`_collide_point` acts.
+
+    Clear of the container planes and of each obstacle's box by its reach (its radius, or a
+    larger held distance ``walls.held[i]``), and of the bucket's ``ball`` (:func:`bucket_sphere`)
+    by its radius. A cheap broad phase: a clear particle skips the collider tests, which would
+    leave it where it is.
+    """
+    reach = ri
+    for slot in range(6):
+        reach = max(reach, walls.held[i, slot])
+    lo = col.lo
+    hi = col.hi
+    if (pz - lo[2] < reach or px - lo[0] < reach or hi[0] - px < reach or py - lo[1] < reach
+            or hi[1] - py < reach):  # fmt: skip
+        return False
+    if col.has_bucket:
+        bx = px - ball[0]
+        by = py - ball[1]
+        bz = pz - ball[2]
+        if bx * bx + by * by + bz * bz < (ball[3] + ri) ** 2:
+            return False
+    boxes = col.obstacles
+    for b in range(boxes.shape[0]):
+        if (abs(px - boxes[b, 0]) - boxes[b, 3] <= reach and abs(py - boxes[b, 1]) - boxes[b, 4] <= reach
+                and abs(pz - boxes[b, 2]) - boxes[b, 5] <= reach):  # fmt: skip
+            return False
+    return True
+
+
+@njit(inline="always")
 def _collide_point(i, p, ri, ref, friction, first, walls, col, pose, ball, motion, mu):
     """Resolve particle ``i`` at ``p`` = (px, py, pz) against the bucket, the obstacles, floor and walls.
 
@@ -272,16 +303,7 @@ def _collide_point(i, p, ri, ref, friction, first, walls, col, pose, ball, motio
             wall_t[i, a] = 0.0
         for a in range(3):
             push[i, a] = 0.0
-    reach = ri
-    for slot in range(6):
-        reach = max(reach, walls.held[i, slot])
-    lo = col.lo
-    hi = col.hi
-    # fast exit: clear of the floor and walls, and no obstacle or bucket to test
-    if (
-        not col.has_bucket and col.obstacles.shape[0] == 0 and pz - lo[2] >= reach
-        and px - lo[0] >= reach and hi[0] - px >= reach and py - lo[1] >= reach and hi[1] - py >= reach
-    ):  # fmt: skip
+    if _clear_of_colliders(i, px, py, pz, ri, walls, col, ball):
         return px, py, pz
     for slot in range(6, -1, -1):
         phi, nx, ny, nz = _collider_phi(slot, i, px, py, pz, ri, walls, col, pose, ball)
@@ -530,10 +552,12 @@ def update_velocities(x, x_prev, x_pred, v, v_held, flags, n, dt, rule, v_start,
             for a in range(3):
                 v[i, a] = 0.0
             continue
-        px, py, pz = _project_point(i, (x_pred[i, 0], x_pred[i, 1], x_pred[i, 2]), radius[i], walls, col, pose, ball)
-        x_pred[i, 0] = px
-        x_pred[i, 1] = py
-        x_pred[i, 2] = pz
+        if not _clear_of_colliders(i, x_pred[i, 0], x_pred[i, 1], x_pred[i, 2], radius[i], walls, col, ball):
+            px, py, pz = _project_point(i, (x_pred[i, 0], x_pred[i, 1], x_pred[i, 2]), radius[i], walls, col, pose,
+                                        ball)  # fmt: skip
+            x_pred[i, 0] = px
+            x_pred[i, 1] = py
+            x_pred[i, 2] = pz
         vx = (x_pred[i, 0] - x_prev[i, 0]) * inv_dt
         vy = (x_pred[i, 1] - x_prev[i, 1]) * inv_dt
         vz = (x_pred[i, 2] - x_prev[i, 2]) * inv_dt
@@ -551,8 +575,9 @@ def update_velocities(x, x_prev, x_pred, v, v_held, flags, n, dt, rule, v_start,
             v_held[i, 1] = vy
             v_held[i, 2] = vz
             # back to the start position, itself kept out of the colliders
-            px, py, pz = _project_point(i, (x_prev[i, 0], x_prev[i, 1], x_prev[i, 2]), radius[i], walls, col, pose,
-                                        ball)  # fmt: skip
+            px, py, pz = x_prev[i, 0], x_prev[i, 1], x_prev[i, 2]
+            if not _clear_of_colliders(i, px, py, pz, radius[i], walls, col, ball):
+                px, py, pz = _project_point(i, (px, py, pz), radius[i], walls, col, pose, ball)
             x_pred[i, 0] = px
             x_pred[i, 1] = py
             x_pred[i, 2] = pz
