@@ -5,7 +5,7 @@ import math
 from sim._jit import njit
 
 
-@njit(inline="always")
+@njit()
 def box_sdf(qx, qy, qz, cx, cy, cz, bx, by, bz):
     """Signed distance [m] and outward unit normal of a box at point q.
 
@@ -37,7 +37,7 @@ def box_sdf(qx, qy, qz, cx, cy, cz, bx, by, bz):
     return ez, 0.0, 0.0, sz
 
 
-@njit(inline="always")
+@njit()
 def boxes_sdf(qx, qy, qz, boxes, reach):
     """Signed distance [m] and normal of the union of boxes ``boxes`` (B, 6) = centre, half extents.
 
@@ -64,7 +64,7 @@ def boxes_sdf(qx, qy, qz, boxes, reach):
     return best, bnx, bny, bnz
 
 
-@njit(inline="always")
+@njit()
 def rigid_sdf(px, py, pz, boxes, rot, trans, reach):
     """Signed distance [m] and world normal of a box union posed by rotation ``rot`` and ``trans``.
 

@@ -191,7 +191,7 @@ def _particle_correction(i, pos, ref, inv_mass, contacts, friction, mu, first):
     return s * cx, s * cy, s * cz
 
 
-@njit(inline="always")
+@njit()
 def bucket_sphere(boxes, rot, trans):
     """A ball (cx, cy, cz, radius) [m] in the world holding the box union ``boxes`` posed by ``rot``, ``trans``.
 
@@ -236,9 +236,13 @@ def _collider_phi(slot, i, px, py, pz, ri, walls, col, pose, ball):
             return math.inf, 0.0, 0.0, 0.0
         return rigid_sdf(px, py, pz, col.bucket_boxes, pose.rot, pose.trans, ri)
     if slot == 5:
-        if col.obstacles.shape[0] == 0:
-            return math.inf, 0.0, 0.0, 0.0
-        return boxes_sdf(px, py, pz, col.obstacles, max(ri, walls.held[i, 5]))
+        boxes = col.obstacles
+        reach = max(ri, walls.held[i, 5])
+        for b in range(boxes.shape[0]):  # the broad phase of boxes_sdf, before calling it
+            if (abs(px - boxes[b, 0]) - boxes[b, 3] <= reach and abs(py - boxes[b, 1]) - boxes[b, 4] <= reach
+                    and abs(pz - boxes[b, 2]) - boxes[b, 5] <= reach):  # fmt: skip
+                return boxes_sdf(px, py, pz, boxes, reach)
+        return math.inf, 0.0, 0.0, 0.0
     axis = slot // 2
     q = px if axis == 0 else (py if axis == 1 else pz)
     if slot % 2 == 0:

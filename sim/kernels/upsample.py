@@ -359,9 +359,12 @@ def advect(grains, m, field, grid, colliders, motion, activity, rule, order, n_w
                     py += dt_part * vy
                     pz += dt_part * vz
                     px, py, pz = _tether(px, py, pz, back, best_j, best_gap, lr_p, lr_v, lr_r, tether)
-                    px, py, pz, vx, vy, vz = _off_bucket(px, py, pz, vx, vy, vz, has_bucket, bucket_boxes, b_rot[k],
-                                                         b_trans[k], b_vel[k], b_omega[k], r_hr)  # fmt: skip
-                    px, py, pz, vx, vy, vz = _off_boxes(px, py, pz, vx, vy, vz, obstacles, r_hr)
+                    if (near_lo[0] <= px <= near_hi[0] and near_lo[1] <= py <= near_hi[1]
+                            and near_lo[2] <= pz <= near_hi[2]):  # fmt: skip
+                        px, py, pz, vx, vy, vz = _off_bucket(px, py, pz, vx, vy, vz, has_bucket, bucket_boxes,
+                                                             b_rot[k], b_trans[k], b_vel[k], b_omega[k], r_hr)  # fmt: skip
+                    if _near_boxes(px, py, pz, obstacles, r_hr):
+                        px, py, pz, vx, vy, vz = _off_boxes(px, py, pz, vx, vy, vz, obstacles, r_hr)
                     px, py, pz, vx, vy, vz = _in_container(px, py, pz, vx, vy, vz, lo, hi, r_hr)
                 lost[i] = lost_i
                 vx, vy, vz = _settle(vx, vy, vz, rest_speed)
@@ -477,7 +480,7 @@ def _tether(px, py, pz, back, best_j, best_gap, lr_p, lr_v, lr_r, tether):
     return px, py, pz
 
 
-@njit(inline="always")
+@njit()
 def _off_bucket(px, py, pz, vx, vy, vz, has_bucket, bucket_boxes, b_rot, b_trans, b_vel, b_omega, r_hr):
     """Project a grain of radius ``r_hr`` [m] out of the bucket plates; returns position and velocity.
 
@@ -487,6 +490,8 @@ def _off_bucket(px, py, pz, vx, vy, vz, has_bucket, bucket_boxes, b_rot, b_trans
     """
     for _ in range(3 if has_bucket else 0):
         phi, nx, ny, nz = rigid_sdf(px, py, pz, bucket_boxes, b_rot, b_trans, r_hr)
+        if phi >= r_hr:  # clear: another pass would find the same
+            break
         if phi < r_hr:
             px += (r_hr - phi) * nx
             py += (r_hr - phi) * ny
@@ -506,6 +511,16 @@ def _off_bucket(px, py, pz, vx, vy, vz, has_bucket, bucket_boxes, b_rot, b_trans
 
 
 @njit(inline="always")
+def _near_boxes(px, py, pz, boxes, reach):
+    """Whether (px, py, pz) is within ``reach`` [m] of some box of ``boxes`` (B, 6) on every axis (the broad phase of boxes_sdf)."""
+    for b in range(boxes.shape[0]):
+        if (abs(px - boxes[b, 0]) - boxes[b, 3] <= reach and abs(py - boxes[b, 1]) - boxes[b, 4] <= reach
+                and abs(pz - boxes[b, 2]) - boxes[b, 5] <= reach):  # fmt: skip
+            return True
+    return False
+
+
+@njit()
 def _off_boxes(px, py, pz, vx, vy, vz, obstacles, r_hr):
     """Project a grain of radius ``r_hr`` [m] out of the static ``obstacles``, dropping the velocity into them."""
     if obstacles.shape[0] > 0:
