@@ -81,7 +81,8 @@ def build_site(layout: Layout, params: sim.SimParams, rng: np.random.Generator, 
     LR particles (the lattice sites deepest below the surface). It is not settled by simulation
     (that would add the settling frames to every reset), so it compresses under gravity during
     its first frames. The bucket starts level above the bed at x = ``start_x``; ``rng`` becomes
-    the simulator's generator (the HR grains are drawn from it).
+    the simulator's generator (the ``hr_per_lr`` HR grains per LR particle are drawn from it; 0:
+    no grains).
     """
     r = params.radius
     lattice = close_packing([layout.bin_x[0], 0.0, 0.0], [layout.bin_x[1], layout.width, 2.5 * layout.bed_depth], r)
@@ -96,7 +97,8 @@ def build_site(layout: Layout, params: sim.SimParams, rng: np.random.Generator, 
                       obstacles=layout.divider_box(), bucket=bucket, max_radius=params.max_radius)  # fmt: skip
     s.rng = rng
     s.add_particles(x)
-    s.enable_hr(hr_per_lr)
+    if hr_per_lr > 0:
+        s.enable_hr(hr_per_lr)
     return s
 
 

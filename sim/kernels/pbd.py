@@ -419,13 +419,22 @@ def solve_iterations(iterations, pos, ref, scratch, n, radius, inv_mass, contact
 
 @njit()
 def _push_out(i, p, ri, walls, col, pose, ball):
-    """:func:`_collide_point` without friction, repeated while it moves (a corner touches two colliders)."""
+    """The collider slots of :func:`_collide_point` without friction, repeated while they move it (a corner touches two)."""
     px, py, pz = p
     for _ in range(3):
-        qx, qy, qz = _collide_point(i, (px, py, pz), ri, walls.normal, False, False, walls, col, pose, ball, pose,
-                                    Friction(0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0))  # fmt: skip
-        moved = qx != px or qy != py or qz != pz
-        px, py, pz = qx, qy, qz
+        if _clear_of_colliders(i, px, py, pz, ri, walls, col, ball):
+            break
+        moved = False
+        for slot in range(6, -1, -1):
+            phi, nx, ny, nz = _collider_phi(slot, i, px, py, pz, ri, walls, col, pose, ball)
+            rest = ri if slot == 6 else max(ri, walls.held[i, slot])
+            if phi < rest:
+                depth = rest - phi
+                qx = px + depth * nx
+                qy = py + depth * ny
+                qz = pz + depth * nz
+                moved = moved or qx != px or qy != py or qz != pz
+                px, py, pz = qx, qy, qz
         if not moved:
             break
     return px, py, pz
