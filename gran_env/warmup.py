@@ -27,9 +27,9 @@ WARMUP_PARTICLES = 200
 def compile_step_kernels(config: ExcavationConfig) -> None:
     """Run one frame of a small, grain-less site of ``config`` with the bucket moving into it.
 
-    Calls every kernel an env step of ``config`` calls in the simulator's solver (and, with
-    ``adaptive``, its passes) with the argument types of the env, so numba compiles them into its
-    disk cache or loads them from it.
+    Calls every kernel of the simulator's solver that an env step of ``config`` calls, with the
+    argument types of the env, so numba compiles them into its disk cache or loads them from it.
+    The adaptive passes (``adaptive``) are not among them: they compile at their first pass.
     """
     layout = Layout.for_scale(config.scale)
     ranges = config.soil_ranges()

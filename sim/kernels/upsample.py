@@ -699,32 +699,33 @@ def _gap_to_cell(p, origin, h, c, dim):
     return max(lo - p, 0.0, p - hi)
 
 
-@pnjit()
+@njit()
 def permute_grains(order, m, grains, tmp3, tmp1):
     """Reorder the first ``m`` grains so that row p takes row ``order[p]`` (every array of ``grains``).
 
-    ``tmp3`` (>= m, 3) and ``tmp1`` (>= m,) float64 are scratch.
+    ``tmp3`` (>= m, 3) and ``tmp1`` (>= m,) float64 are scratch. Serial: a copy, every few updates, that
+    compiles in a fraction of a parallel one's time.
     """
-    xh = grains.x  # written in prange loops: taken out of the group (see the module docstring)
+    xh = grains.x
     vh = grains.v
     for arr in (xh, vh):
-        for p in prange(m):
+        for p in range(m):
             for a in range(3):
                 tmp3[p, a] = arr[order[p], a]
-        for p in prange(m):
+        for p in range(m):
             for a in range(3):
                 arr[p, a] = tmp3[p, a]
     lost = grains.lost
     alpha = grains.alpha
     for arr1 in (lost, alpha):
-        for p in prange(m):
+        for p in range(m):
             tmp1[p] = arr1[order[p]]
-        for p in prange(m):
+        for p in range(m):
             arr1[p] = tmp1[p]
     still = grains.still
-    for p in prange(m):
+    for p in range(m):
         tmp1[p] = still[order[p]]
-    for p in prange(m):
+    for p in range(m):
         still[p] = tmp1[p] != 0.0
 
 
