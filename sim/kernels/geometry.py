@@ -37,6 +37,19 @@ def box_sdf(qx, qy, qz, cx, cy, cz, bx, by, bz):
     return ez, 0.0, 0.0, sz
 
 
+@njit(inline="always")
+def near_boxes(px, py, pz, boxes, reach):
+    """Whether point p is within ``reach`` [m] of some box of ``boxes`` (B, 6) along every axis.
+
+    The broad phase of :func:`boxes_sdf`: where it is False, that returns inf.
+    """
+    for b in range(boxes.shape[0]):
+        if (abs(px - boxes[b, 0]) - boxes[b, 3] <= reach and abs(py - boxes[b, 1]) - boxes[b, 4] <= reach
+                and abs(pz - boxes[b, 2]) - boxes[b, 5] <= reach):  # fmt: skip
+            return True
+    return False
+
+
 @njit()
 def boxes_sdf(qx, qy, qz, boxes, reach):
     """Signed distance [m] and normal of the union of boxes ``boxes`` (B, 6) = centre, half extents.

@@ -12,8 +12,7 @@ from typing import NamedTuple
 from numba import prange
 
 from sim._jit import njit, pnjit
-from sim.kernels.geometry import boxes_sdf, rigid_sdf
-from sim.kernels.groups import Friction
+from sim.kernels.geometry import boxes_sdf, near_boxes, rigid_sdf
 
 
 @pnjit()
@@ -236,13 +235,10 @@ def _collider_phi(slot, i, px, py, pz, ri, walls, col, pose, ball):
             return math.inf, 0.0, 0.0, 0.0
         return rigid_sdf(px, py, pz, col.bucket_boxes, pose.rot, pose.trans, ri)
     if slot == 5:
-        boxes = col.obstacles
         reach = max(ri, walls.held[i, 5])
-        for b in range(boxes.shape[0]):  # the broad phase of boxes_sdf, before calling it
-            if (abs(px - boxes[b, 0]) - boxes[b, 3] <= reach and abs(py - boxes[b, 1]) - boxes[b, 4] <= reach
-                    and abs(pz - boxes[b, 2]) - boxes[b, 5] <= reach):  # fmt: skip
-                return boxes_sdf(px, py, pz, boxes, reach)
-        return math.inf, 0.0, 0.0, 0.0
+        if not near_boxes(px, py, pz, col.obstacles, reach):  # boxes_sdf's broad phase, before calling it
+            return math.inf, 0.0, 0.0, 0.0
+        return boxes_sdf(px, py, pz, col.obstacles, reach)
     axis = slot // 2
     q = px if axis == 0 else (py if axis == 1 else pz)
     if slot % 2 == 0:
@@ -277,12 +273,7 @@ def _clear_of_colliders(i, px, py, pz, ri, walls, col, ball):
         bz = pz - ball[2]
         if bx * bx + by * by + bz * bz < (ball[3] + ri) ** 2:
             return False
-    boxes = col.obstacles
-    for b in range(boxes.shape[0]):
-        if (abs(px - boxes[b, 0]) - boxes[b, 3] <= reach and abs(py - boxes[b, 1]) - boxes[b, 4] <= reach
-                and abs(pz - boxes[b, 2]) - boxes[b, 5] <= reach):  # fmt: skip
-            return False
-    return True
+    return not near_boxes(px, py, pz, col.obstacles, reach)
 
 
 @njit(inline="always")
@@ -419,7 +410,10 @@ def solve_iterations(iterations, pos, ref, scratch, n, radius, inv_mass, contact
 
 @njit()
 def _push_out(i, p, ri, walls, col, pose, ball):
-    """The collider slots of :func:`_collide_point` without friction, repeated while they move it (a corner touches two)."""
+    """The collider slots of :func:`_collide_point` without friction, repeated while they move the particle.
+
+    A particle in a corner touches two colliders.
+    """
     px, py, pz = p
     for _ in range(3):
         if _clear_of_colliders(i, px, py, pz, ri, walls, col, ball):

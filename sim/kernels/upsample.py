@@ -27,7 +27,7 @@ import numpy as np
 from numba import prange
 
 from sim._jit import njit, pnjit
-from sim.kernels.geometry import boxes_sdf, rigid_sdf
+from sim.kernels.geometry import boxes_sdf, near_boxes, rigid_sdf
 from sim.kernels.neighbors import cell_coords
 from sim.state import FIELD_SUPPORT
 
@@ -361,9 +361,9 @@ def advect(grains, m, field, grid, colliders, motion, activity, rule, order, n_w
                     px, py, pz = _tether(px, py, pz, back, best_j, best_gap, lr_p, lr_v, lr_r, tether)
                     if (near_lo[0] <= px <= near_hi[0] and near_lo[1] <= py <= near_hi[1]
                             and near_lo[2] <= pz <= near_hi[2]):  # fmt: skip
-                        px, py, pz, vx, vy, vz = _off_bucket(px, py, pz, vx, vy, vz, has_bucket, bucket_boxes,
-                                                             b_rot[k], b_trans[k], b_vel[k], b_omega[k], r_hr)  # fmt: skip
-                    if _near_boxes(px, py, pz, obstacles, r_hr):
+                        px, py, pz, vx, vy, vz = _off_bucket(px, py, pz, vx, vy, vz, has_bucket, bucket_boxes, b_rot[k],
+                                                             b_trans[k], b_vel[k], b_omega[k], r_hr)  # fmt: skip
+                    if near_boxes(px, py, pz, obstacles, r_hr):
                         px, py, pz, vx, vy, vz = _off_boxes(px, py, pz, vx, vy, vz, obstacles, r_hr)
                     px, py, pz, vx, vy, vz = _in_container(px, py, pz, vx, vy, vz, lo, hi, r_hr)
                 lost[i] = lost_i
@@ -508,16 +508,6 @@ def _off_bucket(px, py, pz, vx, vy, vz, has_bucket, bucket_boxes, b_rot, b_trans
                 vy -= rn * ny
                 vz -= rn * nz
     return px, py, pz, vx, vy, vz
-
-
-@njit(inline="always")
-def _near_boxes(px, py, pz, boxes, reach):
-    """Whether (px, py, pz) is within ``reach`` [m] of some box of ``boxes`` (B, 6) on every axis (the broad phase of boxes_sdf)."""
-    for b in range(boxes.shape[0]):
-        if (abs(px - boxes[b, 0]) - boxes[b, 3] <= reach and abs(py - boxes[b, 1]) - boxes[b, 4] <= reach
-                and abs(pz - boxes[b, 2]) - boxes[b, 5] <= reach):  # fmt: skip
-            return True
-    return False
 
 
 @njit()

@@ -281,3 +281,16 @@ def test_a_snapshot_between_grain_updates_continues_bit_identically():
     bad["grain_lag"] = np.array(-1.0)
     with pytest.raises(ValueError, match="grain_lag"):
         s.restore(bad)
+
+
+def test_permute_grains_moves_every_array_of_the_grains_by_the_order():
+    from sim.kernels.upsample import Grains, permute_grains
+
+    m = 3000
+    rng = np.random.default_rng(0)
+    grains = Grains(rng.random((m, 3)), rng.random((m, 3)), rng.random(m), rng.random(m), rng.random(m) > 0.5)
+    order = rng.permutation(m).astype(np.int64)
+    expected = [a[order].copy() for a in grains]
+    permute_grains(order, m, grains, np.zeros((m, 3)), np.zeros(m))
+    for name, got, want in zip(Grains._fields, grains, expected, strict=True):
+        assert np.array_equal(got, want), name
