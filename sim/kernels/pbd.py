@@ -472,6 +472,14 @@ def _project_point(i, p, ri, walls, col, pose, ball):
     return _push_out(i, (px, py, pz), ri, walls, col, pose, ball)
 
 
+@njit(inline="always")
+def _kept_out(i, px, py, pz, ri, walls, col, pose, ball):
+    """:func:`_project_point` of particle ``i`` at (px, py, pz); a particle clear of every collider skips its tests."""
+    if _clear_of_colliders(i, px, py, pz, ri, walls, col, ball):
+        return px, py, pz
+    return _project_point(i, (px, py, pz), ri, walls, col, pose, ball)
+
+
 @pnjit()
 def project_colliders(pos, n, radius, walls, col, pose):
     """Hard push-out (no friction) of every particle from the :class:`~sim.kernels.groups.Colliders`.
@@ -559,12 +567,10 @@ def update_velocities(x, x_prev, x_pred, v, v_held, flags, n, dt, rule, v_start,
             for a in range(3):
                 v[i, a] = 0.0
             continue
-        if not _clear_of_colliders(i, x_pred[i, 0], x_pred[i, 1], x_pred[i, 2], radius[i], walls, col, ball):
-            px, py, pz = _project_point(i, (x_pred[i, 0], x_pred[i, 1], x_pred[i, 2]), radius[i], walls, col, pose,
-                                        ball)  # fmt: skip
-            x_pred[i, 0] = px
-            x_pred[i, 1] = py
-            x_pred[i, 2] = pz
+        px, py, pz = _kept_out(i, x_pred[i, 0], x_pred[i, 1], x_pred[i, 2], radius[i], walls, col, pose, ball)
+        x_pred[i, 0] = px
+        x_pred[i, 1] = py
+        x_pred[i, 2] = pz
         vx = (x_pred[i, 0] - x_prev[i, 0]) * inv_dt
         vy = (x_pred[i, 1] - x_prev[i, 1]) * inv_dt
         vz = (x_pred[i, 2] - x_prev[i, 2]) * inv_dt
@@ -582,9 +588,7 @@ def update_velocities(x, x_prev, x_pred, v, v_held, flags, n, dt, rule, v_start,
             v_held[i, 1] = vy
             v_held[i, 2] = vz
             # back to the start position, itself kept out of the colliders
-            px, py, pz = x_prev[i, 0], x_prev[i, 1], x_prev[i, 2]
-            if not _clear_of_colliders(i, px, py, pz, radius[i], walls, col, ball):
-                px, py, pz = _project_point(i, (px, py, pz), radius[i], walls, col, pose, ball)
+            px, py, pz = _kept_out(i, x_prev[i, 0], x_prev[i, 1], x_prev[i, 2], radius[i], walls, col, pose, ball)
             x_pred[i, 0] = px
             x_pred[i, 1] = py
             x_pred[i, 2] = pz

@@ -332,12 +332,7 @@ def advect(grains, m, field, grid, colliders, motion, activity, rule, order, n_w
                 pz = xh[i, 2]
                 ci, cj, ck = cell_coords(px, py, pz, origin, inv_h, dims)
                 c = (ci * dims[1] + cj) * dims[2] + ck
-                if (
-                    active[c] == 0
-                    and still[i]
-                    and not (near_lo[0] <= px <= near_hi[0] and near_lo[1] <= py <= near_hi[1]
-                             and near_lo[2] <= pz <= near_hi[2])
-                ):  # fmt: skip
+                if active[c] == 0 and still[i] and not _in_box(px, py, pz, near_lo, near_hi):
                     continue
                 vx, vy, vz = vh[i, 0], vh[i, 1], vh[i, 2]
                 lost_i = lost[i]
@@ -359,8 +354,7 @@ def advect(grains, m, field, grid, colliders, motion, activity, rule, order, n_w
                     py += dt_part * vy
                     pz += dt_part * vz
                     px, py, pz = _tether(px, py, pz, back, best_j, best_gap, lr_p, lr_v, lr_r, tether)
-                    if (near_lo[0] <= px <= near_hi[0] and near_lo[1] <= py <= near_hi[1]
-                            and near_lo[2] <= pz <= near_hi[2]):  # fmt: skip
+                    if _in_box(px, py, pz, near_lo, near_hi):  # the bucket's broad phase
                         px, py, pz, vx, vy, vz = _off_bucket(px, py, pz, vx, vy, vz, has_bucket, bucket_boxes, b_rot[k],
                                                              b_trans[k], b_vel[k], b_omega[k], r_hr)  # fmt: skip
                     if near_boxes(px, py, pz, obstacles, r_hr):
@@ -369,6 +363,12 @@ def advect(grains, m, field, grid, colliders, motion, activity, rule, order, n_w
                 lost[i] = lost_i
                 vx, vy, vz = _settle(vx, vy, vz, rest_speed)
                 _store(xh, vh, alpha_out, still, i, alpha, px, py, pz, vx, vy, vz)
+
+
+@njit(inline="always")
+def _in_box(px, py, pz, lo, hi):
+    """Whether (px, py, pz) lies in the box ``lo`` .. ``hi`` [m] (3,), faces included."""
+    return lo[0] <= px <= hi[0] and lo[1] <= py <= hi[1] and lo[2] <= pz <= hi[2]
 
 
 @njit(inline="always")
