@@ -8,6 +8,12 @@ them is writable (a read-only install run by a user without a writable home), th
 built without a disk cache instead: :mod:`sim` imports and runs, every process compiles the
 kernels it calls, and a :class:`RuntimeWarning` (once per process) says so. Set
 ``NUMBA_CACHE_DIR`` to a writable folder to keep the cache in that case.
+
+Inlining: ``njit(inline="always")`` copies a helper into every caller at numba's IR level, which
+costs compile time per copy; a called helper costs a call (with reference counting of its array
+arguments) every time. The helpers of the hot loops (a particle's contacts, a grain's field sums)
+are inlined; the helpers that only rare paths reach behind a cheap broad phase (the collider
+distances, the push-out) are called. docs/performance.md#first-start has the measurements.
 """
 
 import warnings
