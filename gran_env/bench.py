@@ -6,6 +6,7 @@ Usage::
     python -m gran_env.bench --preset fast --policy random
     python -m gran_env.bench --preset fast --workers 2                  # 2 processes, 1 numba thread each
     python -m gran_env.bench --preset paper --steps 60 --set adaptive=false
+    python -m gran_env.bench --preset fast --kernels                    # and the time of each kernel per step
 
 ``--policy scripted`` (the default) drives the bucket with :class:`gran_env.scripted.ScriptedExcavator`,
 which digs, carries and dumps, as a trained policy does; random actions barely touch the soil.
@@ -23,6 +24,7 @@ says otherwise, like a ``SubprocVecEnv``'s workers) start their timed steps toge
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import multiprocessing
 import statistics
@@ -36,6 +38,7 @@ import gran_env  # noqa: F401
 from gran_env.config import PRESETS
 from gran_env.scripted import ScriptedExcavator
 from sim.bench import emit_json
+from sim.kernel_timer import KernelTimer
 
 #: Steps each process runs before timing (after its first reset).
 WARM_UP_STEPS = 5
@@ -56,11 +59,12 @@ def parse_overrides(items: list[str]) -> dict:
 
 
 def run(preset: str, steps: int, policy: str = "scripted", seed: int = 0, overrides: dict | None = None,
-        ready=None) -> dict:  # fmt: skip
+        ready=None, kernels: bool = False) -> dict:  # fmt: skip
     """Time ``steps`` env steps of ``GranEnv/Excavate-v0`` under ``policy`` in this process.
 
     ``ready``: a barrier (``multiprocessing.Barrier``) to wait at after the warm-up, so that
-    workers start their timed steps together.
+    workers start their timed steps together. ``kernels``: also time each kernel
+    (:class:`sim.kernel_timer.KernelTimer`), reported per step as ``kernel_ms_per_step``.
     """
     if policy not in ("scripted", "random"):
         raise ValueError(f"policy {policy!r}: expected 'scripted' or 'random'")
@@ -84,19 +88,10 @@ def run(preset: str, steps: int, policy: str = "scripted", seed: int = 0, overri
     started_at = time.time()
     step_s, resets_s = [], []
     phases: dict[str, list[float]] = {}
+    timer = KernelTimer() if kernels else contextlib.nullcontext()
     t_start = time.perf_counter()
-    for _ in range(steps):
-        t = time.perf_counter()
-        obs, r, term, trunc, info = env.step(act())
-        step_s.append(time.perf_counter() - t)
-        for name, ms in info["timings_ms"].items():
-            phases.setdefault(name, []).append(ms)
-        if term or trunc:
-            episode += 1
-            t = time.perf_counter()
-            env.reset(seed=episode)
-            resets_s.append(time.perf_counter() - t)
-            driver.reset()
+    with timer:
+        info, episode = _timed_steps(env, act, driver, steps, episode, step_s, resets_s, phases)
     wall = time.perf_counter() - t_start
     finished_at = time.time()
     cfg = env.unwrapped.config
@@ -119,7 +114,25 @@ def run(preset: str, steps: int, policy: str = "scripted", seed: int = 0, overri
         "wall_seconds": wall,
         "started_at": started_at,
         "finished_at": finished_at,
+        **({"kernel_ms_per_step": {k: v["ms"] for k, v in timer.per(steps).items()}} if kernels else {}),
     }
+
+
+def _timed_steps(env, act, driver, steps, episode, step_s, resets_s, phases) -> tuple[dict, int]:
+    """Run the timed steps, appending each step's and reset's seconds and phase times; returns (last info, episode)."""
+    for _ in range(steps):
+        t = time.perf_counter()
+        obs, r, term, trunc, info = env.step(act())
+        step_s.append(time.perf_counter() - t)
+        for name, ms in info["timings_ms"].items():
+            phases.setdefault(name, []).append(ms)
+        if term or trunc:
+            episode += 1
+            t = time.perf_counter()
+            env.reset(seed=episode)
+            resets_s.append(time.perf_counter() - t)
+            driver.reset()
+    return info, episode
 
 
 _READY = None  # the start barrier of a worker process (set by _init_worker)
@@ -168,6 +181,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--set", metavar="KEY=VALUE", action="append", default=[],
                     help="env config override, e.g. --set adaptive=false (repeatable)")  # fmt: skip
+    ap.add_argument("--kernels", action="store_true", help="also time each numba kernel (one process only)")
     ap.add_argument("--json", metavar="PATH", help="also write the result to this file")
     args = ap.parse_args(argv)
     if args.steps < 1 or args.workers < 1:
@@ -176,8 +190,10 @@ def main(argv: list[str] | None = None) -> int:
         overrides = parse_overrides(args.set)
     except ValueError as err:
         ap.error(str(err))
+    if args.kernels and args.workers > 1:
+        ap.error("--kernels times one process: leave out --workers")
     if args.workers == 1:
-        result = run(args.preset, args.steps, args.policy, args.seed, overrides)
+        result = run(args.preset, args.steps, args.policy, args.seed, overrides, kernels=args.kernels)
     else:
         result = run_workers(args.workers, args.preset, args.steps, args.policy, args.seed, overrides)
     emit_json(result, args.json)

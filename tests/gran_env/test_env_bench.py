@@ -39,10 +39,20 @@ def test_env_bench_workers_start_together_and_add_up(capsys):
     assert result["steps_per_second"] <= sum(w["steps_per_second"] for w in result["per_worker"]) * 1.0001
 
 
+def test_env_bench_kernels_times_each_kernel_per_step(capsys):
+    assert bench.main(["--steps", "4", *SMALL, "--kernels"]) == 0
+    result = json.loads(capsys.readouterr().out)
+    kernels = result["kernel_ms_per_step"]
+    assert {"solve_iterations", "update_velocities", "advect", "heightmap"} <= set(kernels)
+    assert all(ms >= 0.0 for ms in kernels.values())
+    assert sum(kernels.values()) <= 1e3 / result["steps_per_second"]  # the kernels' share of a step
+
+
 @pytest.mark.parametrize(
     ("bad", "message"),
     [(["--set", "adaptive"], "expected KEY=VALUE"), (["--steps", "0"], "must be positive"),
-     (["--workers", "0"], "must be positive"), (["--policy", "greedy"], "invalid choice")],
+     (["--workers", "0"], "must be positive"), (["--policy", "greedy"], "invalid choice"),
+     (["--workers", "2", "--kernels"], "leave out --workers")],
 )  # fmt: skip
 def test_env_bench_rejects_bad_arguments(bad, message, capsys):
     with pytest.raises(SystemExit) as err:
