@@ -126,7 +126,7 @@ class HRParticles:
         self._active = np.zeros(self.grid.max_cells, dtype=np.uint8)
         self._keep = np.zeros(self.n, dtype=np.bool_)
         workers = numba.config.NUMBA_NUM_THREADS
-        self._candidates = Candidates(np.zeros((workers, 7, cap)), np.zeros((workers, cap), dtype=np.int64))
+        self._candidates = Candidates(np.zeros((workers, 9, cap)), np.zeros((workers, cap), dtype=np.int64))
         self._near = np.zeros((2, 3))
         self._load_world = np.zeros((2, 3))
         self._zero3 = np.zeros(3)

@@ -147,7 +147,8 @@ class Candidates(NamedTuple):
     """Per-worker buffers of :func:`advect` for the LR candidates of one grid cell."""
 
     values: np.ndarray
-    """Rows x, y, z [m], vx, vy, vz [m/s], 1 / r^2 [1/m^2] per candidate, (>= workers, 7, >= n) float64."""
+    """Rows x, y, z [m], vx, vy, vz [m/s], 1 / r^2 [1/m^2] per candidate and two scratch rows (u and w of
+    :func:`_field_sums`), (>= workers, 9, >= n) float64."""
     index: np.ndarray
     """Sorted LR index per candidate, (>= workers, >= n) int64."""
 
@@ -375,25 +376,33 @@ def _in_box(px, py, pz, lo, hi):
 def _field_sums(px, py, pz, back, cand, nc):
     """Weight sums of the LR field at (px, py, pz) over the first ``nc`` candidates of a cell.
 
-    The candidates ``cand`` (7, >= nc) are rows of positions x, y, z [m], velocities x, y, z
+    The candidates ``cand`` (9, >= nc) are rows of positions x, y, z [m], velocities x, y, z
     [m/s] and 1 / r^2, taken where they were ``back`` [s] earlier, moving at their velocities
-    (0: where they are). With u = d^2 / r_j^2 and support h_j = FIELD_SUPPORT r_j,
-    w_j = max(0, 1 - d^2 / h_j^2)^3. Returns sum w, max w, sum w v (x, y, z) and min u.
+    (0: where they are), and two scratch rows. With u = d^2 / r_j^2 and support h_j =
+    FIELD_SUPPORT r_j, w_j = max(0, 1 - d^2 / h_j^2)^3. Returns sum w, max w, sum w v (x, y, z)
+    and min u. The weights are computed in a first loop (elementwise, vectorized), the sums in
+    candidate order in a second: the same result as one loop, in less time.
     """
     cx, cy, cz, cvx, cvy, cvz, cinv = cand[0], cand[1], cand[2], cand[3], cand[4], cand[5], cand[6]
+    us = cand[7]
+    ws = cand[8]
+    for q in range(nc):  # elementwise: the compiler vectorizes it
+        dx = px - cx[q] + back * cvx[q]
+        dy = py - cy[q] + back * cvy[q]
+        dz = pz - cz[q] + back * cvz[q]
+        u = (dx * dx + dy * dy + dz * dz) * cinv[q]
+        t = max(1.0 - u * _INV_SUPPORT2, 0.0)
+        us[q] = u
+        ws[q] = t * t * t
     wsum = 0.0
     wmax = 0.0
     sx = 0.0
     sy = 0.0
     sz = 0.0
     best_u = 1e30
-    for q in range(nc):
-        dx = px - cx[q] + back * cvx[q]
-        dy = py - cy[q] + back * cvy[q]
-        dz = pz - cz[q] + back * cvz[q]
-        u = (dx * dx + dy * dy + dz * dz) * cinv[q]
-        t = max(1.0 - u * _INV_SUPPORT2, 0.0)
-        w = t * t * t
+    for q in range(nc):  # the sums in candidate order
+        w = ws[q]
+        u = us[q]
         wsum += w
         wmax = max(wmax, w)
         sx += w * cvx[q]
