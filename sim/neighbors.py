@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from sim.errors import SimulationError
@@ -55,16 +57,16 @@ class NeighborGrid:
         are clamped into the border cells, which stays correct, only slower). A non-finite box
         leaves the grid where it is.
         """
-        lo = np.asarray(lo, dtype=np.float64)
-        hi = np.asarray(hi, dtype=np.float64)
-        if not (np.all(np.isfinite(lo)) and np.all(np.isfinite(hi))):
+        lo = [float(v) for v in lo]  # three numbers: plain floats are quicker than numpy here
+        hi = [float(v) for v in hi]
+        if not all(math.isfinite(v) for v in (*lo, *hi)):
             return  # non-finite points: keep the current fit (the caller reports the state)
-        dims = np.maximum(np.ceil((hi - lo) * self.inv_h).astype(np.int64), 1)
-        while int(np.prod(dims)) > self.max_cells:
-            dims[np.argmax(dims)] -= 1
+        dims = [min(max(math.ceil((b - a) * self.inv_h), 1), self.max_cells) for a, b in zip(lo, hi, strict=True)]
+        while dims[0] * dims[1] * dims[2] > self.max_cells:
+            dims[dims.index(max(dims))] -= 1
         self.origin[:] = lo
         self.dims[:] = dims
-        self.n_cells = int(np.prod(dims))
+        self.n_cells = dims[0] * dims[1] * dims[2]
 
     def cells(self) -> Grid:
         """The grid as a kernel argument group (views of the current fit and sort)."""
