@@ -74,7 +74,7 @@ def compile_notice(after: float = COMPILE_NOTICE_AFTER) -> threading.Timer:
     cached on disk afterwards); cancel the timer once the first step has returned.
     """
     timer = threading.Timer(after, print, args=(
-        "compiling the simulator's numba kernels: the first run takes about 40 s on two cores (they are cached on "
+        "compiling the simulator's numba kernels: the first run takes about 35 s on two cores (they are cached on "
         "disk for later runs)",), kwargs={"file": sys.stderr, "flush": True})  # fmt: skip
     timer.daemon = True
     timer.start()

@@ -1,11 +1,13 @@
-"""A quicker first start: the solver's kernels compile in a second process while the first one resets.
+"""A quicker first start: the solver's kernels compile in two more processes while the first one resets.
 
 numba compiles each kernel at its first call and keeps the machine code in its disk cache. With
 an empty cache, the first episode of a process compiles them all on one core: the grains' and
 the heightmap's kernels in ``reset``, the solver's in the first step. :func:`solver_compiled_ahead`
-runs a grain-less frame of a small site of the same configuration in a spawned process
-meanwhile, so the solver's kernels compile on the second core and the first step loads them from
-the cache. With a warm cache the block compiles nothing and the process is stopped at once.
+runs a grain-less frame of a small site of the same configuration in a spawned process meanwhile
+(:func:`compile_step_kernels`), and in another one that site's collider projection
+(:func:`compile_projection_kernels`, the larger part of the frame's last kernel), so the solver's
+kernels compile on the other core and the first step loads them from the cache. With a warm cache
+the block compiles nothing and the processes are stopped at once.
 """
 
 from __future__ import annotations
@@ -24,6 +26,26 @@ from gran_env.site import Layout, build_site
 WARMUP_PARTICLES = 200
 
 
+def _small_site(config: ExcavationConfig):
+    """A small, grain-less, level site of ``config`` with the bucket over it."""
+    layout = Layout.for_scale(config.scale)
+    ranges = config.soil_ranges()
+    middle = [sum(ranges[key]) / 2 for key in ("friction_range", "density_range", "cohesion_range")]
+    level = layout.bed_depth
+    return build_site(layout, config.sim_params(*middle), np.random.default_rng(0),
+                      lambda x, y: np.full(np.shape(x), level), 0, WARMUP_PARTICLES,
+                      start_x=layout.bin_x[0] + layout.bucket[0])  # fmt: skip
+
+
+def compile_projection_kernels(config: ExcavationConfig) -> None:
+    """Push a small site of ``config`` out of its colliders: numba compiles the collider projection.
+
+    The projection's helpers are the larger part of :func:`compile_step_kernels`' last kernel (the
+    velocity update); compiled by a process of their own, they are in the cache when it needs them.
+    """
+    _small_site(config).project_positions()
+
+
 def compile_step_kernels(config: ExcavationConfig) -> None:
     """Run one frame of a small, grain-less site of ``config`` with the bucket moving into it.
 
@@ -31,37 +53,39 @@ def compile_step_kernels(config: ExcavationConfig) -> None:
     argument types of the env, so numba compiles them into its disk cache or loads them from it.
     The adaptive passes (``adaptive``) are not among them: they compile at their first pass.
     """
-    layout = Layout.for_scale(config.scale)
-    ranges = config.soil_ranges()
-    middle = [sum(ranges[key]) / 2 for key in ("friction_range", "density_range", "cohesion_range")]
-    params = config.sim_params(*middle)
-    level = layout.bed_depth
-    site = build_site(layout, params, np.random.default_rng(0), lambda x, y: np.full(np.shape(x), level), 0,
-                      WARMUP_PARTICLES, start_x=layout.bin_x[0] + layout.bucket[0])  # fmt: skip
+    site = _small_site(config)
     site.bucket.set_velocity((0.2, 0.0, -0.2), 0.3)
     site.step(1)
 
 
 @contextlib.contextmanager
 def solver_compiled_ahead(config: ExcavationConfig, notice: Callable[[str], None] = print) -> Iterator[None]:
-    """Run the block (an env's ``reset``) while a spawned process runs :func:`compile_step_kernels`.
+    """Run the block (an env's ``reset``) while spawned processes compile the solver's kernels.
 
-    On leaving: if the block compiled any kernel (numba's cache was cold), say so through
-    ``notice`` and wait for the process, so that the first step finds the solver's kernels in the
-    cache; otherwise stop it. Without a way to spawn a process the block just runs.
+    The processes run :func:`compile_step_kernels` and :func:`compile_projection_kernels`. On
+    leaving: if the block compiled any kernel (numba's cache was cold), say so through ``notice``
+    and wait for the processes, so that the first step finds the solver's kernels in the cache;
+    otherwise stop them. Without a way to spawn a process the block just runs.
     """
+    procs = []
     try:
-        proc = multiprocessing.get_context("spawn").Process(target=compile_step_kernels, args=(config,), daemon=True)
-        proc.start()
+        for target in (compile_step_kernels, compile_projection_kernels):
+            proc = multiprocessing.get_context("spawn").Process(target=target, args=(config,), daemon=True)
+            proc.start()
+            procs.append(proc)
     except OSError:
-        proc = None
-    with event.install_recorder("numba:compile") as compiled:
-        yield
-    if proc is None:
-        return
-    if compiled.buffer:
-        notice("compiling the simulator's solver kernels in a second process (first run only)")
-        proc.join()
-    else:
-        proc.terminate()
+        pass
+    try:
+        with event.install_recorder("numba:compile") as compiled:
+            yield
+    except BaseException:
+        for proc in procs:
+            proc.terminate()
+            proc.join()
+        raise
+    if compiled.buffer and procs:
+        notice("compiling the simulator's solver kernels in two more processes (first run only)")
+    for proc in procs:
+        if not compiled.buffer:
+            proc.terminate()
         proc.join()

@@ -1,4 +1,4 @@
-"""The first start's second process: its frame calls the solver kernels of an env step, with their types."""
+"""The first start's helper processes: their frame calls the solver kernels of an env step, with their types."""
 
 import json
 import subprocess
@@ -6,6 +6,7 @@ import sys
 import textwrap
 
 import numba
+import pytest
 
 from gran_env.config import ExcavationConfig
 from gran_env.warmup import solver_compiled_ahead
@@ -47,14 +48,14 @@ def test_the_warmup_frame_types_every_solver_kernel_of_an_env_step():
     assert _new_signatures({}) == "[]"
 
 
-def test_a_block_that_compiles_nothing_does_not_wait_for_the_second_process():
+def test_a_block_that_compiles_nothing_does_not_wait_for_the_helpers():
     notes = []
     with solver_compiled_ahead(ExcavationConfig(), notice=notes.append):
         pass
     assert notes == []
 
 
-def test_a_block_that_compiles_waits_for_the_second_process_and_says_so():
+def test_a_block_that_compiles_waits_for_the_helpers_and_says_so():
     notes = []
 
     def fresh(x):
@@ -62,4 +63,9 @@ def test_a_block_that_compiles_waits_for_the_second_process_and_says_so():
 
     with solver_compiled_ahead(ExcavationConfig(), notice=notes.append):
         numba.njit(fresh)(1)  # a function no cache holds: compiled in the block
-    assert len(notes) == 1 and "second process" in notes[0]
+    assert len(notes) == 1 and "two more processes" in notes[0]
+
+
+def test_a_failing_block_stops_the_helpers_and_raises():
+    with pytest.raises(RuntimeError, match="reset failed"), solver_compiled_ahead(ExcavationConfig(), notice=print):
+        raise RuntimeError("reset failed")
