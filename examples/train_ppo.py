@@ -8,6 +8,7 @@ Usage::
 
     python examples/train_ppo.py --timesteps 100000 --n-envs 2 --out runs/ppo
     python examples/train_ppo.py --env-id GranEnv/Level-v0 --out runs/level
+    python examples/train_ppo.py --resume runs/ppo/final.zip --timesteps 40000 --out runs/ppo  # 40,000 more steps
 """
 
 from __future__ import annotations
@@ -197,6 +198,9 @@ def main(argv: list[str] | None = None) -> int:
                     "and every evaluation, --evaluate too")
     ap.add_argument("--evaluate", metavar="MODEL", help="skip training: evaluate this saved model against the "
                     "random and scripted baselines on --eval-episodes seeded episodes")  # fmt: skip
+    ap.add_argument("--resume", metavar="MODEL", help="continue training this saved model (its hyperparameters) for "
+                    "--timesteps more env steps; the Monitor logs in --out are appended to, so the learning "
+                    "curve covers the whole run")  # fmt: skip
     args = ap.parse_args(argv)
     if args.evaluate:
         evaluate_against_baselines(args.evaluate, args.eval_episodes, pathlib.Path(args.out), {"model": args.evaluate},
@@ -215,7 +219,8 @@ def main(argv: list[str] | None = None) -> int:
     vec_kwargs = {"start_method": "spawn"} if args.n_envs > 1 else None
     worker_kwargs = {"num_threads": 1, **env_kwargs(args)}
     env = make_vec_env(env_id, n_envs=args.n_envs, seed=args.seed, vec_env_cls=vec_cls, vec_env_kwargs=vec_kwargs,
-                       monitor_dir=str(out / "monitor"), env_kwargs=worker_kwargs)  # fmt: skip
+                       monitor_dir=str(out / "monitor"), env_kwargs=worker_kwargs,
+                       monitor_kwargs={"override_existing": not args.resume})  # fmt: skip
     # the same vector-env type as training (stable-baselines3 warns otherwise)
     eval_env = make_vec_env(env_id, n_envs=1, seed=args.seed + 10_000, vec_env_cls=vec_cls, vec_env_kwargs=vec_kwargs,
                             env_kwargs=worker_kwargs)  # fmt: skip
@@ -224,21 +229,26 @@ def main(argv: list[str] | None = None) -> int:
     rollout = args.n_steps * args.n_envs
     hyperparams = {**PPO_HYPERPARAMS, "n_steps": args.n_steps,
                    "batch_size": min(PPO_HYPERPARAMS["batch_size"], rollout)}  # fmt: skip
-    model = PPO("MultiInputPolicy", env, **hyperparams, seed=args.seed, verbose=0, tensorboard_log=tensorboard)
+    if args.resume:
+        model = PPO.load(args.resume, env=env, tensorboard_log=tensorboard)
+    else:
+        model = PPO("MultiInputPolicy", env, **hyperparams, seed=args.seed, verbose=0, tensorboard_log=tensorboard)
     every = max(args.eval_every // args.n_envs, 1)
     callbacks = [
         EvalCallback(eval_env, n_eval_episodes=min(args.eval_episodes, 5), eval_freq=every,
                      best_model_save_path=str(out), log_path=str(out / "eval"), deterministic=True, verbose=0),
         CheckpointCallback(save_freq=every, save_path=str(out / "checkpoints"), name_prefix="ppo"),
     ]  # fmt: skip
-    model.learn(total_timesteps=args.timesteps, callback=callbacks, progress_bar=not args.no_progress)
+    model.learn(total_timesteps=args.timesteps, callback=callbacks, progress_bar=not args.no_progress,
+                reset_num_timesteps=not args.resume)  # fmt: skip
     model.save(out / "final")
     env.close()
     eval_env.close()
     learning_curve(out / "monitor", out / "learning_curve.png", env_id=args.env_id)
 
-    evaluate_against_baselines(model, args.eval_episodes, out, {"timesteps": args.timesteps},
-                               env_kwargs=env_kwargs(args), env_id=args.env_id)  # fmt: skip
+    record = {"timesteps": model.num_timesteps, "resumed_from": args.resume} if args.resume else {
+        "timesteps": args.timesteps}
+    evaluate_against_baselines(model, args.eval_episodes, out, record, env_kwargs=env_kwargs(args), env_id=args.env_id)
     return 0
 
 

@@ -216,3 +216,21 @@ def test_train_ppo_learning_curve_plots_the_monitor_logs(tmp_path):
     train_ppo.learning_curve(tmp_path, png)
     assert png.stat().st_size > 0
 
+
+
+@pytest.mark.slow
+def test_train_ppo_resumes_a_saved_model_and_appends_to_its_logs(tmp_path, monkeypatch, capsys):
+    out = tmp_path / "ppo"
+    common = ["--n-envs", "1", "--n-steps", "64", "--eval-every", "128", "--eval-episodes", "1", "--no-progress",
+              "--env-kwargs", '{"max_episode_steps": 40}', "--out", str(out)]  # fmt: skip
+    for extra in (["--timesteps", "128"], ["--timesteps", "128", "--resume", str(out / "final.zip")]):
+        monkeypatch.setattr(sys, "argv", ["train_ppo.py", *common, *extra])
+        with pytest.raises(SystemExit) as done:
+            runpy.run_path(str(ROOT / "examples" / "train_ppo.py"), run_name="__main__")
+        assert done.value.code == 0
+    capsys.readouterr()
+    record = json.loads((out / "evaluation.json").read_text())
+    assert record["resumed_from"] == str(out / "final.zip") and record["timesteps"] >= 256
+    rows = (out / "monitor" / "0.monitor.csv").read_text().splitlines()
+    assert sum(1 for row in rows if row.startswith("#")) == 1  # one header: the second leg appended to the file
+    assert len(rows) - 2 == 6  # three 40-step episodes in each leg of 128 steps (after the header lines)
