@@ -199,8 +199,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--evaluate", metavar="MODEL", help="skip training: evaluate this saved model against the "
                     "random and scripted baselines on --eval-episodes seeded episodes")  # fmt: skip
     ap.add_argument("--resume", metavar="MODEL", help="continue training this saved model (its hyperparameters) for "
-                    "--timesteps more env steps; the Monitor logs in --out are appended to, so the learning "
-                    "curve covers the whole run")  # fmt: skip
+                    "--timesteps more env steps; its workers add Monitor logs to those in --out, so the "
+                    "learning curve covers the whole run")  # fmt: skip
     args = ap.parse_args(argv)
     if args.evaluate:
         evaluate_against_baselines(args.evaluate, args.eval_episodes, pathlib.Path(args.out), {"model": args.evaluate},
@@ -218,9 +218,12 @@ def main(argv: list[str] | None = None) -> int:
     vec_cls = SubprocVecEnv if args.n_envs > 1 else DummyVecEnv
     vec_kwargs = {"start_method": "spawn"} if args.n_envs > 1 else None
     worker_kwargs = {"num_threads": 1, **env_kwargs(args)}
-    env = make_vec_env(env_id, n_envs=args.n_envs, seed=args.seed, vec_env_cls=vec_cls, vec_env_kwargs=vec_kwargs,
-                       monitor_dir=str(out / "monitor"), env_kwargs=worker_kwargs,
-                       monitor_kwargs={"override_existing": not args.resume})  # fmt: skip
+    # a resumed run's workers log to new Monitor files (the next ranks, with their own seeds) beside the
+    # earlier ones, so that the learning curve reads the whole run in order
+    first_rank = len(list((out / "monitor").glob("*.monitor.csv"))) if args.resume else 0
+    env = make_vec_env(env_id, n_envs=args.n_envs, seed=args.seed, start_index=first_rank, vec_env_cls=vec_cls,
+                       vec_env_kwargs=vec_kwargs, monitor_dir=str(out / "monitor"),
+                       env_kwargs=worker_kwargs)  # fmt: skip
     # the same vector-env type as training (stable-baselines3 warns otherwise)
     eval_env = make_vec_env(env_id, n_envs=1, seed=args.seed + 10_000, vec_env_cls=vec_cls, vec_env_kwargs=vec_kwargs,
                             env_kwargs=worker_kwargs)  # fmt: skip

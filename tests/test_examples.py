@@ -231,6 +231,7 @@ def test_train_ppo_resumes_a_saved_model_and_appends_to_its_logs(tmp_path, monke
     capsys.readouterr()
     record = json.loads((out / "evaluation.json").read_text())
     assert record["resumed_from"] == str(out / "final.zip") and record["timesteps"] >= 256
-    rows = (out / "monitor" / "0.monitor.csv").read_text().splitlines()
-    assert sum(1 for row in rows if row.startswith("#")) == 1  # one header: the second leg appended to the file
-    assert len(rows) - 2 == 6  # three 40-step episodes in each leg of 128 steps (after the header lines)
+    logs = sorted(p.name for p in (out / "monitor").glob("*.monitor.csv"))
+    assert logs == ["0.monitor.csv", "1.monitor.csv"]  # the second leg's worker logs as the next rank
+    for log in logs:  # three 40-step episodes in each leg of 128 steps, after the two header lines
+        assert len((out / "monitor" / log).read_text().splitlines()) == 2 + 3
