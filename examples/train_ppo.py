@@ -249,8 +249,9 @@ def main(argv: list[str] | None = None) -> int:
     eval_env.close()
     learning_curve(out / "monitor", out / "learning_curve.png", env_id=args.env_id)
 
-    record = {"timesteps": model.num_timesteps, "resumed_from": args.resume} if args.resume else {
-        "timesteps": args.timesteps}
+    record = {"timesteps": args.timesteps}
+    if args.resume:
+        record = {"timesteps": model.num_timesteps, "resumed_from": args.resume}
     evaluate_against_baselines(model, args.eval_episodes, out, record, env_kwargs=env_kwargs(args), env_id=args.env_id)
     return 0
 

@@ -220,6 +220,15 @@ def bucket_sphere(boxes, rot, trans):
 
 
 @njit(inline="always")
+def _clear_of_ball(px, py, pz, ball, gap):
+    """Whether (px, py, pz) is at least ``gap`` [m] outside ``ball`` (cx, cy, cz, radius) [m]."""
+    dx = px - ball[0]
+    dy = py - ball[1]
+    dz = pz - ball[2]
+    return dx * dx + dy * dy + dz * dz >= (ball[3] + gap) ** 2
+
+
+@njit(inline="always")
 def _collider_phi(slot, i, px, py, pz, ri, walls, col, pose, ball):
     """Distance and outward normal (phi, nx, ny, nz) of collider ``slot`` at the point; phi = inf: not near.
 
@@ -228,10 +237,7 @@ def _collider_phi(slot, i, px, py, pz, ri, walls, col, pose, ball):
     if slot == 6:
         if not col.has_bucket:
             return math.inf, 0.0, 0.0, 0.0
-        bx = px - ball[0]
-        by = py - ball[1]
-        bz = pz - ball[2]
-        if bx * bx + by * by + bz * bz >= (ball[3] + ri) ** 2:  # clear of the bucket's ball
+        if _clear_of_ball(px, py, pz, ball, ri):
             return math.inf, 0.0, 0.0, 0.0
         return rigid_sdf(px, py, pz, col.bucket_boxes, pose.rot, pose.trans, ri)
     if slot == 5:
@@ -267,12 +273,8 @@ def _clear_of_colliders(i, px, py, pz, ri, walls, col, ball):
     if (pz - lo[2] < reach or px - lo[0] < reach or hi[0] - px < reach or py - lo[1] < reach
             or hi[1] - py < reach):  # fmt: skip
         return False
-    if col.has_bucket:
-        bx = px - ball[0]
-        by = py - ball[1]
-        bz = pz - ball[2]
-        if bx * bx + by * by + bz * bz < (ball[3] + ri) ** 2:
-            return False
+    if col.has_bucket and not _clear_of_ball(px, py, pz, ball, ri):
+        return False
     return not near_boxes(px, py, pz, col.obstacles, reach)
 
 

@@ -501,21 +501,20 @@ def _off_bucket(px, py, pz, vx, vy, vz, has_bucket, bucket_boxes, b_rot, b_trans
         phi, nx, ny, nz = rigid_sdf(px, py, pz, bucket_boxes, b_rot, b_trans, r_hr)
         if phi >= r_hr:  # clear: another pass would find the same
             break
-        if phi < r_hr:
-            px += (r_hr - phi) * nx
-            py += (r_hr - phi) * ny
-            pz += (r_hr - phi) * nz
-            # bucket point velocity: v_b + omega_y x (p - origin), pitch turns about +y by -omega
-            rx = px - b_trans[0]
-            rz = pz - b_trans[2]
-            bvx = b_vel[0] - b_omega * rz
-            bvy = b_vel[1]
-            bvz = b_vel[2] + b_omega * rx
-            rn = (vx - bvx) * nx + (vy - bvy) * ny + (vz - bvz) * nz
-            if rn < 0.0:
-                vx -= rn * nx
-                vy -= rn * ny
-                vz -= rn * nz
+        px += (r_hr - phi) * nx
+        py += (r_hr - phi) * ny
+        pz += (r_hr - phi) * nz
+        # bucket point velocity: v_b + omega_y x (p - origin), pitch turns about +y by -omega
+        rx = px - b_trans[0]
+        rz = pz - b_trans[2]
+        bvx = b_vel[0] - b_omega * rz
+        bvy = b_vel[1]
+        bvz = b_vel[2] + b_omega * rx
+        rn = (vx - bvx) * nx + (vy - bvy) * ny + (vz - bvz) * nz
+        if rn < 0.0:
+            vx -= rn * nx
+            vy -= rn * ny
+            vz -= rn * nz
     return px, py, pz, vx, vy, vz
 
 
