@@ -126,7 +126,8 @@ def gather_rows(arr, order, n, tmp):
 
 
 @njit(inline="always")
-def _gather1(arr, order, n, tmp1):
+def gather_values(arr, order, n, tmp1):
+    """Entry p of ``arr`` (>= n,) takes entry ``order[p]``, for p < n; ``tmp1`` (>= n,) is scratch."""
     for p in range(n):
         tmp1[p] = arr[order[p]]
     for p in range(n):
@@ -145,7 +146,7 @@ def permute_particles(order, n, rows3, rows1, flags, level, tmp3, tmp1):
     for arr in rows3:
         gather_rows(arr, order, n, tmp3)
     for arr1 in rows1:
-        _gather1(arr1, order, n, tmp1)
+        gather_values(arr1, order, n, tmp1)
     for p in range(n):
         tmp1[p] = flags[order[p]]
     for p in range(n):

@@ -28,7 +28,7 @@ from numba import prange
 
 from sim._jit import njit, pnjit
 from sim.kernels.geometry import boxes_sdf, near_boxes, rigid_sdf
-from sim.kernels.neighbors import cell_coords
+from sim.kernels.neighbors import cell_coords, gather_rows, gather_values
 from sim.state import FIELD_SUPPORT
 
 #: Sorted grains per work block of :func:`advect`.
@@ -704,22 +704,10 @@ def permute_grains(order, m, grains, tmp3, tmp1):
     ``tmp3`` (>= m, 3) and ``tmp1`` (>= m,) float64 are scratch. Serial: a copy, every few updates, that
     compiles in a fraction of a parallel one's time.
     """
-    xh = grains.x
-    vh = grains.v
-    for arr in (xh, vh):
-        for p in range(m):
-            for a in range(3):
-                tmp3[p, a] = arr[order[p], a]
-        for p in range(m):
-            for a in range(3):
-                arr[p, a] = tmp3[p, a]
-    lost = grains.lost
-    alpha = grains.alpha
-    for arr1 in (lost, alpha):
-        for p in range(m):
-            tmp1[p] = arr1[order[p]]
-        for p in range(m):
-            arr1[p] = tmp1[p]
+    for arr in (grains.x, grains.v):
+        gather_rows(arr, order, m, tmp3)
+    for arr1 in (grains.lost, grains.alpha):
+        gather_values(arr1, order, m, tmp1)
     still = grains.still
     for p in range(m):
         tmp1[p] = still[order[p]]
