@@ -84,6 +84,10 @@ class ExcavationConfig:
     """Simulator frame [s]; ``control_dt`` is rounded to whole frames."""
     substeps: int = bounded_int(3, 1, 16)
     """PBD substeps per frame."""
+    sleep_speed: float = bounded_float(0.02, 0.0, 1.0)
+    """LR particles slower than this after a substep sleep [m/s] (``SimParams.sleep_speed``)."""
+    shock_propagation: float = bounded_float(0.0, 0.0, 10.0)
+    """Shock propagation k of the solve (``SimParams.shock_propagation``): a resting bed holds sooner."""
     max_speed: float = bounded_float(0.6, 0.01, 1.0)
     """Bucket speed at action magnitude 1 [m/s] (at most 1 m/s, the solver's tested limit)."""
     max_pitch_rate: float = bounded_float(1.2, 0.01, 5.0)
@@ -174,7 +178,8 @@ class ExcavationConfig:
         Raises:
             TypeError, ValueError: a value :class:`~sim.SimParams` rejects.
         """
-        return SimParams(frame_dt=self.frame_dt, substeps=self.substeps, friction_static=friction_static,
+        return SimParams(frame_dt=self.frame_dt, substeps=self.substeps, sleep_speed=self.sleep_speed,
+                         shock_propagation=self.shock_propagation, friction_static=friction_static,
                          friction_kinetic=KINETIC_FRICTION_RATIO * friction_static, density=density,
                          cohesion=cohesion, iterations=SOILS[self.soil].iterations, adaptive=self.adaptive,
                          adaptive_max_mass=self.adaptive_max_mass)  # fmt: skip

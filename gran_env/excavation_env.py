@@ -42,7 +42,8 @@ RESET_OPTIONS: tuple[str, ...] = ()
 #: The config fields that shape the simulator (its site, particle and grain counts, time
 #: stepping): :meth:`ExcavationEnv.get_state` records them and :meth:`ExcavationEnv.set_state`
 #: accepts only a state whose values equal the env's own.
-STATE_CONFIG_FIELDS = ("task", "soil", "scale", "hr_per_lr", "adaptive", "frame_dt", "substeps")
+STATE_CONFIG_FIELDS = ("task", "soil", "scale", "hr_per_lr", "adaptive", "frame_dt", "substeps", "sleep_speed",
+                       "shock_propagation")
 
 
 class ExcavationEnv(gym.Env, EzPickle):

@@ -83,6 +83,12 @@ class SimParams:
     """Jacobi constraint iterations per substep."""
     stabilization_iterations: int = bounded_int(0, 0, 16)
     """Contact-only pre-stabilization iterations per substep (move start and predicted positions)."""
+    shock_propagation: float = bounded_float(0.0, 0.0, 10.0)
+    """Shock propagation k (dimensionless): in a particle contact, each partner's share of the
+    correction is weighted by its inverse mass times exp(k h / d), h its height over the floor at
+    the substep's start and d a base diameter, so a particle yields to the one below it and a
+    resting pile holds sooner (FleX's aid for stacks). Moves no centre of mass apart from the
+    solve's split; 0: shares by inverse mass alone."""
     relaxation: float = bounded_float(1.8, 0.0, 2.0, lo_open=True)
     """Over-relaxation factor applied to the averaged Jacobi correction (dimensionless)."""
     gravity: float = bounded_float(9.81, 0.0, 100.0)

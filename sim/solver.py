@@ -14,6 +14,7 @@ from sim.kernels.pbd import (
     VelocityRule,
     add_bucket_wrench,
     bounding_box,
+    contact_weights,
     jacobi_pass,
     mark_frozen,
     max_displacement,
@@ -74,9 +75,11 @@ class Solver:
         width = p.max_neighbors + HELD_SLOTS  # see attach_held
         self.contacts = Contacts(np.zeros((cap, width), dtype=np.int32), np.zeros(cap, dtype=np.int64),
                                  np.zeros((cap, width)), np.zeros((cap, width)), np.zeros((cap, width)),
-                                 np.zeros((cap, width)), np.zeros(cap, dtype=np.uint8))  # fmt: skip
+                                 np.zeros((cap, width)), np.zeros(cap, dtype=np.uint8),
+                                 np.zeros(cap) if p.shock_propagation > 0.0 else state.inv_mass)  # fmt: skip
         self.walls = WallContacts(state.held_wall, np.zeros((cap, 7)), np.zeros((cap, 7)), np.zeros((cap, 3)))
         self.friction = contact_law(p)
+        self._shock = p.shock_propagation / (2.0 * p.radius)  # k per base diameter [1/m]
         self._stabilize = Friction(0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0)  # contacts only, unrelaxed
         moved = int(FLAG_MOVED | FLAG_GRAINS_STALE)
         self._rules = {settle: VelocityRule(p.max_speed, p.sleep_speed, moved, int(settle), int(FLAG_RESTING),
@@ -119,6 +122,8 @@ class Solver:
             np.copyto(self._v_start[:n], s.v[:n])
         predict(s.x, s.v, s.v_held, n, dt, gravity, self.params.damping, s.x_prev, s.x_pred)
         t_lists = self._refresh_neighbors()
+        if self._shock:  # else the contact weights are the inverse masses themselves
+            contact_weights(s.x, s.inv_mass, n, self.colliders.lo[2], self._shock, self.contacts.weight)
         mark_frozen(s.x, s.x_pred, s.flags, n, s.radius, self.contacts, self.colliders, end, self.margin,
                     self._freeze_bits, self.contacts.frozen)  # fmt: skip
         self._stabilize_start(start)

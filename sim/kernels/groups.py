@@ -88,6 +88,10 @@ class Contacts(NamedTuple):
     frozen: np.ndarray
     """1 where a particle sits this substep out at its start position, (>= n,) uint8
     (``sim.kernels.pbd.mark_frozen``)."""
+    weight: np.ndarray
+    """Each particle's weight in the split of a contact's correction, (>= n,) [1/kg]: its inverse
+    mass scaled by shock propagation (``sim.kernels.pbd.contact_weights``), or without it the
+    inverse-mass array itself."""
 
 
 class WallContacts(NamedTuple):

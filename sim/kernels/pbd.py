@@ -105,7 +105,8 @@ def _contact(i, a, p, slip, wi, pos, ref, inv_mass, contacts, acc_n, acc_t, acc_
     adhesion = 0.0
     if friction and mu.bond > 0.0:
         adhesion = _adhesion(i, j, rest, wi, inv_mass[j], ref, mu)
-    share = wi / (wi + inv_mass[j])
+    weight = contacts.weight
+    share = weight[i] / (weight[i] + weight[j])
     if d2 >= rest * rest:
         if adhesion <= 0.0 or d2 <= 0.0:
             return False, 0.0, 0.0, 0.0
@@ -693,6 +694,17 @@ def mark_frozen(x, x_pred, flags, n, radius, contacts, col, pose, reach, bits, f
         if still:
             for k in range(3):
                 x_pred[i, k] = x[i, k]
+
+
+@pnjit()
+def contact_weights(x, inv_mass, n, floor, k_per_m, weight):
+    """Write each particle's contact weight: ``inv_mass * exp(k_per_m * (z - floor))`` [1/kg].
+
+    ``x`` (>= n, 3) [m] are the positions at the substep's start, ``floor`` the height [m] the
+    exponent counts from, ``k_per_m`` the shock propagation k over a base diameter [1/m].
+    """
+    for i in prange(n):
+        weight[i] = inv_mass[i] * math.exp(k_per_m * (x[i, 2] - floor))
 
 
 @njit()

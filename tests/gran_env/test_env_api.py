@@ -415,12 +415,25 @@ def test_time_left_of_a_directly_built_env_follows_episode_steps():
         FollowTimeLimit(gym.make("CartPole-v1"))
 
 
+def test_solver_fields_of_the_config_reach_the_simulator(make_env):
+    env = make_env(scale=0.05, hr_per_lr=4, sleep_speed=0.03, shock_propagation=1.5, substeps=2)
+    env.reset(seed=0)
+    p = env.unwrapped.sim.params
+    assert (p.sleep_speed, p.shock_propagation, p.substeps) == (0.03, 1.5, 2)
+    default = make_env(scale=0.05, hr_per_lr=4)
+    default.reset(seed=0)
+    assert (default.unwrapped.sim.params.sleep_speed, default.unwrapped.sim.params.shock_propagation) == (0.02, 0.0)
+    with pytest.raises(ValueError, match="shock_propagation"):
+        make_env(shock_propagation=-1.0)
+
+
 def test_state_of_another_configuration_raises_and_env_survives(make_env):
     env = make_env(scale=0.05, hr_per_lr=4)
     env.reset(seed=0)
     own = env.unwrapped.get_state()
     for other, field in (({"hr_per_lr": 8}, "hr_per_lr"), ({"scale": 0.06, "hr_per_lr": 4}, "scale"),
-                         ({"hr_per_lr": 4, "substeps": 4}, "substeps")):  # fmt: skip
+                         ({"hr_per_lr": 4, "substeps": 4}, "substeps"),
+                         ({"hr_per_lr": 4, "shock_propagation": 1.0}, "shock_propagation")):  # fmt: skip
         donor = make_env(**{"scale": 0.05, **other})
         donor.reset(seed=1)
         with pytest.raises(ValueError, match=rf"another configuration: {field}=\S+ in the state, \S+ in this env"):

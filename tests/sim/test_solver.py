@@ -32,6 +32,24 @@ def test_overlap_without_pre_stabilization_pushes_apart_conserving_momentum():
     np.testing.assert_allclose(s.momentum(), 0.0, atol=1e-12)
 
 
+@pytest.mark.parametrize("k", [0.5, 2.0])
+def test_shock_propagation_splits_an_overlap_by_height(k):
+    """Two equal particles overlapping one above the other, no gravity: with shock propagation k
+    the upper one takes the share exp(k dz / d) / (1 + exp(k dz / d)) of the separation, dz their
+    height difference and d a base diameter; without it each takes half (momentum kept)."""
+    moves = {}
+    for shock in (0.0, k):
+        s = _box_sim(gravity=0.0, sleep_speed=0.0, iterations=1, substeps=1, relaxation=1.0, shock_propagation=shock)
+        r = s.params.radius
+        s.add_particles([[1.0, 1.0, 0.5], [1.0, 1.0, 0.5 + 1.5 * r]])
+        s.step(1)
+        moves[shock] = (0.5 - s.lr.x[0, 2], s.lr.x[1, 2] - (0.5 + 1.5 * r))
+    r = 0.025
+    np.testing.assert_allclose(moves[0.0], (0.25 * r, 0.25 * r), rtol=1e-9)
+    up = math.exp(k * 1.5 * r / (2 * r))
+    np.testing.assert_allclose(moves[k], (0.5 * r / (1 + up), 0.5 * r * up / (1 + up)), rtol=1e-9)
+
+
 @pytest.mark.parametrize("iterations", [4, 5])
 def test_a_particle_wedged_between_two_heavy_ones_stays_between_them(iterations):
     """Between two heavy particles 3.5 r apart a particle of radius r overlaps one or both: it
