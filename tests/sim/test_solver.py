@@ -44,7 +44,6 @@ def test_shock_propagation_splits_an_overlap_by_height(k):
         s.add_particles([[1.0, 1.0, 0.5], [1.0, 1.0, 0.5 + 1.5 * r]])
         s.step(1)
         moves[shock] = (0.5 - s.lr.x[0, 2], s.lr.x[1, 2] - (0.5 + 1.5 * r))
-    r = 0.025
     np.testing.assert_allclose(moves[0.0], (0.25 * r, 0.25 * r), rtol=1e-9)
     up = math.exp(k * 1.5 * r / (2 * r))
     np.testing.assert_allclose(moves[k], (0.5 * r / (1 + up), 0.5 * r * up / (1 + up)), rtol=1e-9)
