@@ -80,9 +80,9 @@ class ExcavationConfig:
     """``planar``: (vx, vz, pitch rate); ``spatial`` adds lateral vy: (vx, vy, vz, pitch rate)."""
     control_dt: float = bounded_float(0.1, 0.01, 1.0)
     """Simulated time per env step [s]."""
-    frame_dt: float = bounded_float(1.0 / 60.0, 0.001, 0.05)
+    frame_dt: float = bounded_float(1.0 / 30.0, 0.001, 0.05)
     """Simulator frame [s]; ``control_dt`` is rounded to whole frames."""
-    substeps: int = bounded_int(3, 1, 16)
+    substeps: int = bounded_int(4, 1, 16)
     """PBD substeps per frame."""
     sleep_speed: float = bounded_float(0.02, 0.0, 1.0)
     """LR particles slower than this after a substep sleep [m/s] (``SimParams.sleep_speed``)."""

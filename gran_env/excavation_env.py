@@ -106,8 +106,8 @@ class ExcavationEnv(gym.Env, EzPickle):
     the task's success.
 
     ## Starting State
-    A close-packed bed cut at a random surface, not settled (it compresses under gravity during
-    the first steps), and the bucket above the bin's near end, level.
+    A close-packed bed cut at a random surface and settled under gravity (at rest), and the
+    bucket above the bin's near end, level.
 
     ## Episode End
     ### Termination

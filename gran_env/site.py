@@ -78,11 +78,11 @@ def build_site(layout: Layout, params: sim.SimParams, rng: np.random.Generator, 
     """A site: close-packed soil under ``surface`` (heights [m] of x, y), and the bucket.
 
     The bed is a hexagonal close packing cut at the surface; it holds exactly ``n_particles``
-    LR particles (the lattice sites deepest below the surface). It is not settled by simulation
-    (that would add the settling frames to every reset), so it compresses under gravity during
-    its first frames. The bucket starts level above the bed at x = ``start_x``; ``rng`` becomes
-    the simulator's generator (the ``hr_per_lr`` HR grains per LR particle are drawn from it; 0:
-    no grains).
+    LR particles (the lattice sites deepest below the surface), settled under gravity
+    (:meth:`sim.Simulator.settle`, before the grains exist, so it costs only LR frames) so that an
+    episode starts from a bed at rest. The bucket starts level above the bed at x = ``start_x``;
+    ``rng`` becomes the simulator's generator (the ``hr_per_lr`` HR grains per LR particle are
+    drawn from it, inside the settled spheres; 0: no grains).
     """
     r = params.radius
     lattice = close_packing([layout.bin_x[0], 0.0, 0.0], [layout.bin_x[1], layout.width, 2.5 * layout.bed_depth], r)
@@ -97,6 +97,7 @@ def build_site(layout: Layout, params: sim.SimParams, rng: np.random.Generator, 
                       obstacles=layout.divider_box(), bucket=bucket, max_radius=params.max_radius)  # fmt: skip
     s.rng = rng
     s.add_particles(x)
+    s.settle()
     if hr_per_lr > 0:
         s.enable_hr(hr_per_lr)
     return s

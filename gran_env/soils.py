@@ -3,8 +3,9 @@
 Each preset gives the ranges of the soil's static friction coefficient mu_s = tan(phi) (phi the
 friction angle), its cohesion c [Pa] and its particles' density [kg/m^3] (the bulk density of the
 bed is about 0.6 times that), and the Jacobi iterations its simulation needs: a cohesive bed's
-load runs through its bonds to the floor and walls over many particles, and with the default 4
-iterations per substep the face of a cut creeps (see docs/environment.md#soils).
+load runs through its bonds to the floor and walls over many particles, and with the 6 iterations
+per substep of the dry soils the face of a cut creeps (see docs/environment.md#soils). The counts
+are per substep of the env's default frame (1/30 s in 4 substeps).
 """
 
 from __future__ import annotations
@@ -29,11 +30,11 @@ class Soil:
 #: The presets by name (``ExcavationConfig.soil``); docs/environment.md#soils gives the sources.
 SOILS: dict[str, Soil] = {
     # cohesionless sand, friction angle 31-42 deg
-    "dry_sand": Soil((0.6, 0.9), (0.0, 0.0), (1400.0, 1900.0), 4),
+    "dry_sand": Soil((0.6, 0.9), (0.0, 0.0), (1400.0, 1900.0), 6),
     # capillary (apparent) cohesion of a few kPa, the friction of the dry sand
-    "moist_sand": Soil((0.6, 0.9), (2.0e3, 5.0e3), (1500.0, 2000.0), 12),
+    "moist_sand": Soil((0.6, 0.9), (2.0e3, 5.0e3), (1500.0, 2000.0), 18),
     # soft to firm clay: low friction angle (22-29 deg), cohesion 10-25 kPa
-    "clay": Soil((0.4, 0.55), (10.0e3, 25.0e3), (1600.0, 2000.0), 12),
+    "clay": Soil((0.4, 0.55), (10.0e3, 25.0e3), (1600.0, 2000.0), 18),
     # angular gravel: friction angle 38-48 deg, no cohesion, denser grains
-    "gravel": Soil((0.8, 1.1), (0.0, 0.0), (1700.0, 2200.0), 4),
+    "gravel": Soil((0.8, 1.1), (0.0, 0.0), (1700.0, 2200.0), 6),
 }
