@@ -74,13 +74,14 @@ def draw_terrain(layout: Layout, rng: np.random.Generator, mound_height: float) 
 
 
 def build_site(layout: Layout, params: sim.SimParams, rng: np.random.Generator, surface: Surface,
-               hr_per_lr: int, n_particles: int, start_x: float = 0.1) -> sim.Simulator:  # fmt: skip
+               hr_per_lr: int, n_particles: int, start_x: float = 0.1, settle: bool = True) -> sim.Simulator:  # fmt: skip
     """A site: close-packed soil under ``surface`` (heights [m] of x, y), and the bucket.
 
     The bed is a hexagonal close packing cut at the surface; it holds exactly ``n_particles``
     LR particles (the lattice sites deepest below the surface), settled under gravity
     (:meth:`sim.Simulator.settle`, before the grains exist, so it costs only LR frames) so that an
-    episode starts from a bed at rest. The bucket starts level above the bed at x = ``start_x``;
+    episode starts from a bed at rest; ``settle=False`` leaves the packing as built (it then
+    compresses in its first frames). The bucket starts level above the bed at x = ``start_x``;
     ``rng`` becomes the simulator's generator (the ``hr_per_lr`` HR grains per LR particle are
     drawn from it, inside the settled spheres; 0: no grains).
     """
@@ -97,7 +98,8 @@ def build_site(layout: Layout, params: sim.SimParams, rng: np.random.Generator, 
                       obstacles=layout.divider_box(), bucket=bucket, max_radius=params.max_radius)  # fmt: skip
     s.rng = rng
     s.add_particles(x)
-    s.settle()
+    if settle:
+        s.settle()
     if hr_per_lr > 0:
         s.enable_hr(hr_per_lr)
     return s

@@ -1,13 +1,14 @@
-"""A quicker first start: the solver's kernels compile in two more processes while the first one resets.
+"""A quicker first start: the solver's kernels compile in two more processes while the first one compiles the grains'.
 
 numba compiles each kernel at its first call and keeps the machine code in its disk cache. With
-an empty cache, the first episode of a process compiles them all on one core: the grains' and
-the heightmap's kernels in ``reset``, the solver's in the first step. :func:`solver_compiled_ahead`
-runs a grain-less frame of a small site of the same configuration in a spawned process meanwhile
-(:func:`compile_step_kernels`), and in another one that site's collider projection
-(:func:`compile_projection_kernels`, the larger part of the frame's last kernel), so the solver's
-kernels compile on the other core and the first step loads them from the cache. With a warm cache
-the block compiles nothing and the processes are stopped at once.
+an empty cache, the first episode of a process compiles them all on one core: the solver's in
+``reset`` (it settles the bed) and the grains' and the heightmap's as the grains appear.
+:func:`solver_compiled_ahead` runs a grain-less frame of a small site of the same configuration
+in a spawned process (:func:`compile_step_kernels`), and in another one that site's collider
+projection (:func:`compile_projection_kernels`, the larger part of the frame's last kernel),
+while the first process compiles the grains' kernels on a small site of its own
+(:func:`compile_grain_kernels`); the reset then loads them all from the cache. With a warm cache
+nothing compiles and the processes are stopped at once.
 """
 
 from __future__ import annotations
@@ -26,15 +27,27 @@ from gran_env.site import Layout, build_site
 WARMUP_PARTICLES = 200
 
 
-def _small_site(config: ExcavationConfig):
-    """A small, grain-less, level site of ``config`` with the bucket over it."""
+def _small_site(config: ExcavationConfig, hr_per_lr: int = 0):
+    """A small, level site of ``config`` with the bucket over it, not settled; ``hr_per_lr`` grains per particle."""
     layout = Layout.for_scale(config.scale)
     ranges = config.soil_ranges()
     middle = [sum(ranges[key]) / 2 for key in ("friction_range", "density_range", "cohesion_range")]
     level = layout.bed_depth
     return build_site(layout, config.sim_params(*middle), np.random.default_rng(0),
-                      lambda x, y: np.full(np.shape(x), level), 0, WARMUP_PARTICLES,
-                      start_x=layout.bin_x[0] + layout.bucket[0])  # fmt: skip
+                      lambda x, y: np.full(np.shape(x), level), hr_per_lr, WARMUP_PARTICLES,
+                      start_x=layout.bin_x[0] + layout.bucket[0], settle=False)  # fmt: skip
+
+
+def compile_grain_kernels(config: ExcavationConfig) -> None:
+    """Sample, advance and map the grains of a small site of ``config``: numba compiles the grains' kernels.
+
+    Sampling and the projection out of the colliders (at creation), one grain update through the
+    LR field as a frame makes it, and a heightmap, with the argument types of the env.
+    """
+    site = _small_site(config, max(1, config.hr_per_lr))
+    site.hr.update(config.frame_dt)
+    lo, hi = site.domain_lo, site.domain_hi
+    site.hr.heightmap((lo[0], lo[1], hi[0], hi[1]), (config.heightmap_size, config.heightmap_size))
 
 
 def compile_projection_kernels(config: ExcavationConfig) -> None:
@@ -60,12 +73,13 @@ def compile_step_kernels(config: ExcavationConfig) -> None:
 
 @contextlib.contextmanager
 def solver_compiled_ahead(config: ExcavationConfig, notice: Callable[[str], None] = print) -> Iterator[None]:
-    """Run the block (an env's ``reset``) while spawned processes compile the solver's kernels.
+    """Compile the kernels of ``config``'s env on both cores, then run the block (an env's ``reset``).
 
-    The processes run :func:`compile_step_kernels` and :func:`compile_projection_kernels`. On
-    leaving: if the block compiled any kernel (numba's cache was cold), say so through ``notice``
-    and wait for the processes, so that the first step finds the solver's kernels in the cache;
-    otherwise stop them. Without a way to spawn a process the block just runs.
+    Spawned processes run :func:`compile_step_kernels` and :func:`compile_projection_kernels`
+    while this one runs :func:`compile_grain_kernels`. If that compiled any kernel (numba's cache
+    was cold), say so through ``notice`` and wait for the processes, so that the block finds the
+    solver's kernels in the cache; otherwise stop them. Without a way to spawn a process the
+    grains' kernels compile here and the block compiles the rest.
     """
     procs = []
     try:
@@ -77,7 +91,7 @@ def solver_compiled_ahead(config: ExcavationConfig, notice: Callable[[str], None
         pass
     try:
         with event.install_recorder("numba:compile") as compiled:
-            yield
+            compile_grain_kernels(config)
     except BaseException:
         for proc in procs:
             proc.terminate()
@@ -89,3 +103,4 @@ def solver_compiled_ahead(config: ExcavationConfig, notice: Callable[[str], None
         if not compiled.buffer:
             proc.terminate()
         proc.join()
+    yield

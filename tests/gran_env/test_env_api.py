@@ -427,12 +427,33 @@ def test_solver_fields_of_the_config_reach_the_simulator(make_env):
         make_env(shock_propagation=-1.0)
 
 
+
+def test_an_episode_starts_from_a_bed_at_rest(make_env):
+    """The reset bed is settled: with the bucket held above it, 0.3 s lower it by < 0.5 mm on average.
+
+    (A close packing left unsettled drops by 2.4-2.7 mm on average in its first 0.3 s and its
+    surface by 0.55 base radii RMS.) The solver
+    reorders the particles, so the measures do not depend on their order.
+    """
+    env = make_env()
+    for seed in (0, 1):
+        env.reset(seed=seed)
+        s = env.unwrapped.sim
+        z0, heights0 = s.lr.x[:, 2].mean(), env.unwrapped.site_heights()
+        assert np.all(s.lr.v == 0.0)
+        for _ in range(3):
+            env.step(np.zeros(env.action_space.shape, dtype=np.float32))
+        drop = z0 - s.lr.x[:, 2].mean()
+        change = np.sqrt(np.mean((env.unwrapped.site_heights() - heights0) ** 2))
+        assert abs(drop) < 0.02 * s.params.radius and change < 0.1 * s.params.radius, (drop, change)
+
+
 def test_state_of_another_configuration_raises_and_env_survives(make_env):
     env = make_env(scale=0.05, hr_per_lr=4)
     env.reset(seed=0)
     own = env.unwrapped.get_state()
     for other, field in (({"hr_per_lr": 8}, "hr_per_lr"), ({"scale": 0.06, "hr_per_lr": 4}, "scale"),
-                         ({"hr_per_lr": 4, "substeps": 4}, "substeps"),
+                         ({"hr_per_lr": 4, "substeps": 3}, "substeps"),
                          ({"hr_per_lr": 4, "shock_propagation": 1.0}, "shock_propagation")):  # fmt: skip
         donor = make_env(**{"scale": 0.05, **other})
         donor.reset(seed=1)

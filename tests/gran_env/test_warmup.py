@@ -1,4 +1,4 @@
-"""The first start's helper processes: their frame calls the solver kernels of an env step, with their types."""
+"""The first start's warm-up: the helpers' frame and the grains' warm-up call the kernels of an env's reset and steps, with their types."""
 
 import json
 import subprocess
@@ -8,25 +8,26 @@ import textwrap
 import numba
 import pytest
 
+import gran_env.warmup
 from gran_env.config import ExcavationConfig
 from gran_env.warmup import solver_compiled_ahead
 
-#: Run in a fresh process (no kernel typed in memory yet): the warm-up frame, then an env reset and
-#: step; print every solver kernel that the step needed a signature of that the frame had not made.
+#: Run in a fresh process (no kernel typed in memory yet): a warm-up, then an env reset and
+#: steps; print every kernel of the given modules that they needed a signature of that the
+#: warm-up had not made.
 _NEW_SIGNATURES = textwrap.dedent(
     """
-    import json, sys
+    import importlib, json, sys
     import numpy as np
     from numba.core.registry import CPUDispatcher
-    import sim.kernels.held, sim.kernels.neighbors, sim.kernels.pbd
+    import gran_env.warmup
     from gran_env.config import ExcavationConfig
     from gran_env.excavation_env import ExcavationEnv
-    from gran_env.warmup import compile_step_kernels
 
     config = ExcavationConfig.from_dict(json.loads(sys.argv[1]))
-    kernels = [k for m in (sim.kernels.held, sim.kernels.neighbors, sim.kernels.pbd)
-               for k in vars(m).values() if isinstance(k, CPUDispatcher)]
-    compile_step_kernels(config)
+    modules = [importlib.import_module(name) for name in sys.argv[3].split(",")]
+    kernels = [k for m in modules for k in vars(m).values() if isinstance(k, CPUDispatcher)]
+    getattr(gran_env.warmup, sys.argv[2])(config)
     warm = {k: set(k.signatures) for k in kernels}
     env = ExcavationEnv(config)
     env.reset(seed=0)
@@ -35,11 +36,12 @@ _NEW_SIGNATURES = textwrap.dedent(
     print(sorted(k.py_func.__name__ for k in kernels if set(k.signatures) - warm[k]))
     """
 )
+_SOLVER = "sim.kernels.held,sim.kernels.neighbors,sim.kernels.pbd"
 
 
-def _new_signatures(config: dict) -> str:
-    run = subprocess.run([sys.executable, "-c", _NEW_SIGNATURES, json.dumps(config)], capture_output=True, text=True,
-                         timeout=600)  # fmt: skip
+def _new_signatures(config: dict, warmup: str = "compile_step_kernels", modules: str = _SOLVER) -> str:
+    run = subprocess.run([sys.executable, "-c", _NEW_SIGNATURES, json.dumps(config), warmup, modules],
+                         capture_output=True, text=True, timeout=600)  # fmt: skip
     assert run.returncode == 0, run.stderr
     return run.stdout.strip().splitlines()[-1]
 
@@ -48,24 +50,39 @@ def test_the_warmup_frame_types_every_solver_kernel_of_an_env_step():
     assert _new_signatures({}) == "[]"
 
 
-def test_a_block_that_compiles_nothing_does_not_wait_for_the_helpers():
+def test_the_grain_warmup_types_the_grain_kernels_of_a_reset_and_its_first_steps():
+    # permute_grains first runs at the grains' eighth update, after these steps
+    assert _new_signatures({}, "compile_grain_kernels", "sim.kernels.upsample") == "[]"
+
+
+def test_a_warm_cache_does_not_wait_for_the_helpers():
     notes = []
     with solver_compiled_ahead(ExcavationConfig(), notice=notes.append):
         pass
     assert notes == []
 
 
-def test_a_block_that_compiles_waits_for_the_helpers_and_says_so():
-    notes = []
+def test_a_warmup_that_compiles_waits_for_the_helpers_and_says_so(monkeypatch):
+    notes, order = [], []
 
     def fresh(x):
         return x + 1
 
+    def compile_fresh(config):
+        numba.njit(fresh)(1)  # a function no cache holds: compiled in the warm-up
+        order.append("warm-up")
+
+    monkeypatch.setattr(gran_env.warmup, "compile_grain_kernels", compile_fresh)
     with solver_compiled_ahead(ExcavationConfig(), notice=notes.append):
-        numba.njit(fresh)(1)  # a function no cache holds: compiled in the block
+        order.append("block")
     assert len(notes) == 1 and "two more processes" in notes[0]
+    assert order == ["warm-up", "block"]
 
 
-def test_a_failing_block_stops_the_helpers_and_raises():
-    with pytest.raises(RuntimeError, match="reset failed"), solver_compiled_ahead(ExcavationConfig(), notice=print):
-        raise RuntimeError("reset failed")
+def test_a_failing_warmup_stops_the_helpers_and_raises(monkeypatch):
+    def fail(config):
+        raise RuntimeError("warm-up failed")
+
+    monkeypatch.setattr(gran_env.warmup, "compile_grain_kernels", fail)
+    with pytest.raises(RuntimeError, match="warm-up failed"), solver_compiled_ahead(ExcavationConfig(), notice=print):
+        pass
