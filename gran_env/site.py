@@ -73,8 +73,8 @@ def draw_terrain(layout: Layout, rng: np.random.Generator, mound_height: float) 
     return surface
 
 
-def build_site(layout: Layout, params: sim.SimParams, rng: np.random.Generator, surface: Surface,
-               hr_per_lr: int, n_particles: int, start_x: float = 0.1, settle: bool = True) -> sim.Simulator:  # fmt: skip
+def build_site(layout: Layout, params: sim.SimParams, rng: np.random.Generator, surface: Surface, hr_per_lr: int,
+               n_particles: int, start_x: float = 0.1, settle: bool = True) -> sim.Simulator:  # fmt: skip
     """A site: close-packed soil under ``surface`` (heights [m] of x, y), and the bucket.
 
     The bed is a hexagonal close packing cut at the surface; it holds exactly ``n_particles``

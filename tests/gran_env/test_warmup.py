@@ -1,4 +1,4 @@
-"""The first start's warm-up: the helpers' frame and the grains' warm-up call the kernels of an env's reset and steps, with their types."""
+"""The first start's warm-up: the helpers' frame and the grains' warm-up type the kernels of an env's reset and steps."""
 
 import json
 import subprocess
