@@ -1,4 +1,4 @@
-"""The first start's warm-up: the helpers' frame and the grains' warm-up type the kernels of an env's reset and steps."""
+"""The first start's warm-up: the helpers' frame and the grain warm-up type the kernels of a reset and its steps."""
 
 import json
 import subprocess
