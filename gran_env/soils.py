@@ -4,7 +4,7 @@ Each preset gives the ranges of the soil's static friction coefficient mu_s = ta
 friction angle), its cohesion c [Pa] and its particles' density [kg/m^3] (the bulk density of the
 bed is about 0.6 times that), and the Jacobi iterations its simulation needs: a cohesive bed's
 load runs through its bonds to the floor and walls over many particles, and with the 6 iterations
-per substep of the dry soils the face of a cut creeps (see docs/environment.md#soils). The counts
+per substep of the dry soils the face of a cut creeps (see docs/tasks.md#soils). The counts
 are per substep of the env's default frame (1/30 s in 4 substeps).
 """
 
@@ -27,7 +27,7 @@ class Soil:
     """Jacobi iterations per substep (``sim.SimParams.iterations``)."""
 
 
-#: The presets by name (``ExcavationConfig.soil``); docs/environment.md#soils gives the sources.
+#: The presets by name (``ExcavationConfig.soil``); docs/tasks.md#soils gives the sources.
 SOILS: dict[str, Soil] = {
     # cohesionless sand, friction angle 31-42 deg
     "dry_sand": Soil((0.6, 0.9), (0.0, 0.0), (1400.0, 1900.0), 6),
