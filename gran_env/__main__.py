@@ -25,7 +25,7 @@ import gymnasium as gym
 
 import gran_env  # noqa: F401
 from gran_env.scripted import ScriptedExcavator
-from gran_env.warmup import solver_compiled_ahead
+from gran_env.warmup import compile_kernels_ahead
 
 
 def check_video_writer():
@@ -105,8 +105,8 @@ def main(argv: list[str] | None = None) -> int:
                    max_episode_steps=args.max_steps)  # fmt: skip
     policy = ScriptedExcavator(env)
     notice = compile_notice()
-    with solver_compiled_ahead(env.unwrapped.config, notice=lambda text: print(text, file=sys.stderr, flush=True)):
-        obs, info = env.reset(seed=args.seed)
+    compile_kernels_ahead(env.unwrapped.config, notice=lambda text: print(text, file=sys.stderr, flush=True))
+    obs, info = env.reset(seed=args.seed)
     frames = [env.render()] if video else []
     sim_time = 0.0
     t0 = time.perf_counter()

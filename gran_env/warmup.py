@@ -3,7 +3,7 @@
 numba compiles each kernel at its first call and keeps the machine code in its disk cache. With
 an empty cache, the first episode of a process compiles them all on one core: the solver's in
 ``reset`` (it settles the bed) and the grains' and the heightmap's as the grains appear.
-:func:`solver_compiled_ahead` runs a grain-less frame of a small site of the same configuration
+:func:`compile_kernels_ahead` runs a grain-less frame of a small site of the same configuration
 in a spawned process (:func:`compile_step_kernels`), and in another one that site's collider
 projection (:func:`compile_projection_kernels`, the larger part of the frame's last kernel),
 while the first process compiles the grains' kernels on a small site of its own
@@ -13,9 +13,8 @@ nothing compiles and the processes are stopped at once.
 
 from __future__ import annotations
 
-import contextlib
 import multiprocessing
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 
 import numpy as np
 from numba.core import event
@@ -71,15 +70,14 @@ def compile_step_kernels(config: ExcavationConfig) -> None:
     site.step(1)
 
 
-@contextlib.contextmanager
-def solver_compiled_ahead(config: ExcavationConfig, notice: Callable[[str], None] = print) -> Iterator[None]:
-    """Compile the kernels of ``config``'s env on both cores, then run the block (an env's ``reset``).
+def compile_kernels_ahead(config: ExcavationConfig, notice: Callable[[str], None] = print) -> None:
+    """Compile the kernels of ``config``'s env on both cores before its first ``reset``.
 
     Spawned processes run :func:`compile_step_kernels` and :func:`compile_projection_kernels`
     while this one runs :func:`compile_grain_kernels`. If that compiled any kernel (numba's cache
-    was cold), say so through ``notice`` and wait for the processes, so that the block finds the
+    was cold), say so through ``notice`` and wait for the processes, so that the reset finds the
     solver's kernels in the cache; otherwise stop them. Without a way to spawn a process the
-    grains' kernels compile here and the block compiles the rest.
+    grains' kernels compile here and the reset compiles the rest.
     """
     procs = []
     try:
@@ -103,4 +101,3 @@ def solver_compiled_ahead(config: ExcavationConfig, notice: Callable[[str], None
         if not compiled.buffer:
             proc.terminate()
         proc.join()
-    yield

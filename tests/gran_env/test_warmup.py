@@ -10,7 +10,7 @@ import pytest
 
 import gran_env.warmup
 from gran_env.config import ExcavationConfig
-from gran_env.warmup import solver_compiled_ahead
+from gran_env.warmup import compile_kernels_ahead
 
 #: Run in a fresh process (no kernel typed in memory yet): a warm-up, then an env reset and
 #: steps; print every kernel of the given modules that they needed a signature of that the
@@ -57,26 +57,22 @@ def test_the_grain_warmup_types_the_grain_kernels_of_a_reset_and_its_first_steps
 
 def test_a_warm_cache_does_not_wait_for_the_helpers():
     notes = []
-    with solver_compiled_ahead(ExcavationConfig(), notice=notes.append):
-        pass
+    compile_kernels_ahead(ExcavationConfig(), notice=notes.append)
     assert notes == []
 
 
 def test_a_warmup_that_compiles_waits_for_the_helpers_and_says_so(monkeypatch):
-    notes, order = [], []
+    notes = []
 
     def fresh(x):
         return x + 1
 
     def compile_fresh(config):
         numba.njit(fresh)(1)  # a function no cache holds: compiled in the warm-up
-        order.append("warm-up")
 
     monkeypatch.setattr(gran_env.warmup, "compile_grain_kernels", compile_fresh)
-    with solver_compiled_ahead(ExcavationConfig(), notice=notes.append):
-        order.append("block")
+    compile_kernels_ahead(ExcavationConfig(), notice=notes.append)
     assert len(notes) == 1 and "two more processes" in notes[0]
-    assert order == ["warm-up", "block"]
 
 
 def test_a_failing_warmup_stops_the_helpers_and_raises(monkeypatch):
@@ -84,5 +80,5 @@ def test_a_failing_warmup_stops_the_helpers_and_raises(monkeypatch):
         raise RuntimeError("warm-up failed")
 
     monkeypatch.setattr(gran_env.warmup, "compile_grain_kernels", fail)
-    with pytest.raises(RuntimeError, match="warm-up failed"), solver_compiled_ahead(ExcavationConfig(), notice=print):
-        pass
+    with pytest.raises(RuntimeError, match="warm-up failed"):
+        compile_kernels_ahead(ExcavationConfig(), notice=print)
