@@ -55,9 +55,7 @@ class ExcavationConfig:
     adaptive: bool = field(default=False)
     """Run the simulator in adaptive (merge / split) mode."""
     adaptive_max_mass: float = bounded_float(16.0, 1.0, 64.0)
-    """Heaviest merged LR particle, in base masses (``SimParams.adaptive_max_mass``); with
-    ``adaptive`` it sets the bucket's clearance from the floor, walls and divider (one diameter
-    of the largest particle, plus 5 mm)."""
+    """Heaviest merged LR particle, in base masses (``SimParams.adaptive_max_mass``)."""
     grain_update: Literal["frame", "step"] = "frame"
     """When the HR grains advance: after every simulator frame (``frame``, as in the paper), or once
     per env step over all its frames (``step``: one part per frame through the LR particles'

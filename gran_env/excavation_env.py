@@ -158,20 +158,11 @@ class ExcavationEnv(gym.Env, EzPickle):
         self.task = task if task is not None else TASKS[cfg.task]()
         self.episode_steps = episode_steps
         self.layout = Layout.for_scale(cfg.scale)
-        # plates keep one largest-particle diameter (plus 5 mm) from the floor, walls and divider,
-        # so no particle can be squeezed between the bucket and a fixed collider (episodes keep the
-        # default radius)
-        r_max = sim.SimParams(adaptive=cfg.adaptive, adaptive_max_mass=cfg.adaptive_max_mass).max_radius
-        self.workspace = Workspace(self.layout, clearance=2.0 * r_max + 0.005)
+        # plates keep one base diameter (plus 5 mm) from the floor, walls and divider, so no base
+        # particle can be squeezed between the bucket and a fixed collider (episodes keep the default
+        # radius); in adaptive mode the particles near the bucket are boundary ones and split
+        self.workspace = Workspace(self.layout, clearance=2.0 * sim.SimParams().radius + 0.005)
         self._start_x = self.workspace.clearance + self.layout.bucket[3] + 0.02
-        _, bucket_width, _, thickness = self.layout.bucket
-        room = bucket_width + 2.0 * (thickness + self.workspace.clearance)
-        if room > self.layout.width:
-            raise ValueError(
-                f"scale = {cfg.scale} with adaptive = {cfg.adaptive}: the bucket ({bucket_width + 2 * thickness:.3f} m "
-                f"wide) and its clearance ({self.workspace.clearance:.3f} m each side) need {room:.3f} m but the bin "
-                f"is {self.layout.width:.3f} m wide; use a larger scale"
-            )
         self._n_lr = round(sim.scenes.FULL_COUNTS["excavator"] * cfg.scale)
         n = cfg.heightmap_size
         self.grid = MapGrid((0.0, 0.0, self.layout.domain_hi[0], self.layout.width), (n, n))

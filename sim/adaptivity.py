@@ -113,7 +113,7 @@ class Adaptivity:
         self.partner = np.zeros(cap, dtype=np.int64)
         self.removed = np.zeros(cap, dtype=np.int64)
         self.directions = np.zeros((cap, 3))
-        width = 2 * (p.max_neighbors + HELD_SLOTS) * 2  # list and held neighbours of a pair, and their children
+        width = 2 * (sim.grid.max_neighbors + HELD_SLOTS) * 2  # list and held neighbours of a pair, and their children
         self.scratch = MergeScratch(
             dead=np.zeros(cap, dtype=np.bool_),
             second_child=np.full(cap, -1, dtype=np.int64),

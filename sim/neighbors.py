@@ -50,6 +50,11 @@ class NeighborGrid:
         self.nbr = np.zeros((capacity, max_neighbors), dtype=np.int32)
         self.count = np.zeros(capacity, dtype=np.int64)
 
+    @property
+    def max_neighbors(self) -> int:
+        """Capacity K of each neighbour list."""
+        return self.nbr.shape[1]
+
     def refit(self, lo, hi) -> None:
         """Move the grid onto the box [lo, hi] [m] (keeping the cell size), within its allocation.
 
@@ -102,6 +107,6 @@ class NeighborGrid:
         if n and int(self.count[:n].max()) > self.nbr.shape[1]:
             worst = int(self.count[:n].max())
             raise SimulationError(
-                f"a particle has {worst} neighbours but max_neighbors is {self.nbr.shape[1]}; "
+                f"a particle has {worst} neighbours but the lists hold {self.nbr.shape[1]}; "
                 "raise SimParams.max_neighbors"
             )

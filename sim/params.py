@@ -134,7 +134,8 @@ class SimParams:
     neighbor_margin: float = bounded_float(0.4, 0.0, 4.0)
     """Extra search distance beyond contact, as a multiple of ``radius`` (dimensionless)."""
     max_neighbors: int = bounded_int(40, 8, 256)
-    """Capacity of each particle's neighbour list; overflow raises ``SimulationError``."""
+    """Capacity of each particle's neighbour list, at least (adaptive mode sizes the lists for its largest
+    particle, ``sim.solver.list_capacity``); overflow raises ``SimulationError``."""
 
     # --- adaptivity ---------------------------------------------------------------------------
     adaptive: bool = field(default=False)

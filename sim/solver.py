@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import time
 
 import numpy as np
@@ -39,6 +40,13 @@ def contact_law(p: SimParams) -> Friction:
                     p.cohesion_gap * p.radius)  # fmt: skip
 
 
+def list_capacity(p: SimParams, max_radius: float) -> int:
+    """Slots of each neighbour list: ``p.max_neighbors``, or as many base particles as fill the reach of the
+    largest one (radius ``max_radius`` [m], plus a base radius and the margin) if that is more (adaptive mode)."""
+    reach = max_radius + p.radius * (1.0 + p.neighbor_margin)
+    return max(p.max_neighbors, math.ceil((reach / p.radius) ** 3))
+
+
 #: Height of the load's box over the bucket floor in :func:`add_bucket_wrench` [m]: unbounded in effect.
 LOAD_TOP = 1e6
 
@@ -70,9 +78,9 @@ class Solver:
         # cells of half the reach of two base particles (each particle scans the cells within its
         # own radius plus the largest one plus the margin), fitted to the particles at every build
         reach = 2.0 * max_radius + self.margin
-        self.grid = NeighborGrid(colliders.lo - reach, colliders.hi + reach, p.radius + self.margin / 2, cap,
-                                 p.max_neighbors)  # fmt: skip
-        width = p.max_neighbors + HELD_SLOTS  # see attach_held
+        slots = list_capacity(p, max_radius)
+        self.grid = NeighborGrid(colliders.lo - reach, colliders.hi + reach, p.radius + self.margin / 2, cap, slots)
+        width = slots + HELD_SLOTS  # see attach_held
         self.contacts = Contacts(np.zeros((cap, width), dtype=np.int32), np.zeros(cap, dtype=np.int64),
                                  np.zeros((cap, width)), np.zeros((cap, width)), np.zeros((cap, width)),
                                  np.zeros((cap, width)), np.zeros(cap, dtype=np.uint8),

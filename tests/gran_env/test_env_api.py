@@ -154,20 +154,16 @@ def test_config_validation_names_the_problem():
         ExcavationConfig(grain_update="hourly")
     with pytest.raises(ValueError, match="preset"):
         gym.make("GranEnv/Excavate-v0", preset="huge")
-    # merged particles are large, so the adaptive bucket keeps more clearance: a small bin cannot hold it
-    with pytest.raises(ValueError, match=r"scale = 0.05 with adaptive = True: .* use a larger scale"):
-        gym.make("GranEnv/Excavate-v0", scale=0.05, adaptive=True)
     with pytest.raises(ValueError, match="adaptive_max_mass"):
         ExcavationConfig(adaptive_max_mass=0.5)
 
 
-def test_the_bucket_clearance_follows_the_largest_merged_particle():
-    """One largest-particle diameter plus 5 mm: the base radius in fixed mode, the merge limit's if adaptive."""
+def test_the_bucket_keeps_one_base_diameter_from_the_fixed_colliders_in_either_mode():
+    """One base diameter plus 5 mm, also in adaptive mode (its particles near the bucket split to the base size)."""
     r = sim.SimParams().radius
-    for kw, r_max in [({}, r), ({"adaptive_max_mass": 2.0}, r), ({"adaptive": True}, r * 16 ** (1 / 3)),
-                      ({"adaptive": True, "adaptive_max_mass": 2.0}, r * 2 ** (1 / 3))]:  # fmt: skip
+    for kw in ({}, {"adaptive": True}, {"adaptive": True, "adaptive_max_mass": 2.0}, {"scale": 0.01, "adaptive": True}):
         env = gym.make("GranEnv/Excavate-v0", **kw)
-        assert env.unwrapped.workspace.clearance == pytest.approx(2.0 * r_max + 0.005), kw
+        assert env.unwrapped.workspace.clearance == pytest.approx(2.0 * r + 0.005), kw
         env.close()
 
 

@@ -29,9 +29,10 @@ def test_scripted_policy_succeeds_for_seeds_0_to_9_and_random_does_not():
 
 
 @pytest.mark.slow
-def test_scripted_policy_succeeds_in_adaptive_mode_with_one_merge_level():
-    """adaptive_max_mass=2 (the paper's one merge level) keeps the bucket's clearance small enough to dig."""
-    env = gym.make("GranEnv/Excavate-v0", adaptive=True, adaptive_max_mass=2.0)
+@pytest.mark.parametrize("max_mass", [2.0, 16.0])
+def test_scripted_policy_succeeds_for_seeds_0_to_9_in_adaptive_mode(max_mass):
+    """One merge level (the paper's) and the default four: the bucket digs, carries and tips as in fixed mode."""
+    env = gym.make("GranEnv/Excavate-v0", adaptive=True, adaptive_max_mass=max_mass)
     policy = scripted.ScriptedExcavator(env)
     results = [scripted.run_episode(env, seed, policy) for seed in range(10)]
     assert all(r["success"] for r in results), results
