@@ -23,7 +23,9 @@ import numpy as np
 ENV_ID = "GranEnv/Excavate-v0"
 
 #: PPO settings of a run (``--n-steps`` sets ``n_steps``; ``batch_size`` shrinks to a smaller rollout);
-#: ``hyperparams/ppo.yml`` gives RL Zoo the same.
+#: ``hyperparams/ppo.yml`` gives RL Zoo the same. State-dependent exploration (gSDE) with a tanh-squashed output
+#: keeps the actions' mean inside their bounds: a clipped Gaussian's mean can drift far past a bound, where
+#: sampling no longer reaches the other side (docs/training.md).
 PPO_HYPERPARAMS = {"n_steps": 256, "batch_size": 128, "n_epochs": 5, "learning_rate": 3e-4, "gamma": 0.99,
                    "gae_lambda": 0.95, "ent_coef": 0.005, "clip_range": 0.2, "use_sde": True, "sde_sample_freq": 4,
                    "policy_kwargs": {"squash_output": True}}  # fmt: skip
