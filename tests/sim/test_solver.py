@@ -7,6 +7,7 @@ import pytest
 
 import sim
 from sim.lattice import close_packing
+from sim.solver import list_capacity
 
 
 def _box_sim(capacity=200, **kw):
@@ -262,3 +263,25 @@ def test_a_grain_dropped_on_a_frozen_bed_lands_on_it():
     assert x[k, 2] > top[2] + 0.5 * r  # on top
     assert np.all(far[others] < 0.5 * r)  # the bed took the landing without being stirred
     assert np.linalg.norm(s.lr.v[k]) < s.params.sleep_speed
+
+
+def test_adaptive_lists_hold_a_merged_particle_buried_in_base_ones():
+    """The lists are sized for the largest particle: one of 16 base masses among base ones that overlap it (as
+    merges leave them, held) lists all of them (more than the 40 of ``max_neighbors``) instead of overflowing."""
+    p = sim.SimParams(adaptive=True, adaptive_max_mass=16.0)
+    r, big = p.radius, p.max_radius
+    assert list_capacity(sim.SimParams(), p.radius) == 40  # fixed mode: the setting itself
+    assert list_capacity(p, big) == math.ceil(((big + 1.4 * r) / r) ** 3)
+    s = sim.Simulator(p, domain_lo=np.zeros(3), domain_hi=np.full(3, 0.6), capacity=4000, max_radius=big)
+    lattice = close_packing([0.05, 0.05, 0.0], [0.55, 0.55, 0.5], r)
+    centre = np.array([0.3, 0.3, 0.25])
+    lattice = lattice[np.linalg.norm(lattice - centre, axis=1) >= 1.5 * r]  # a hole the big one fills and overlaps
+    x = np.vstack([centre, lattice])
+    s.add_particles(x, radius=np.r_[big, np.full(len(lattice), r)], mass=np.r_[16.0, np.ones(len(lattice))] * p.base_mass)
+    st = s.state
+    s.grid.build(st.x, st.radius, st.n, s.solver.margin)  # the simulator's lists, at these positions
+    count = int(s.grid.neighbors().count[0])
+    gaps = np.linalg.norm(x - centre, axis=1) - st.radius[: st.n] - big
+    assert count > 40 and count == np.count_nonzero(gaps < s.solver.margin) - 1
+    s.step(1)  # and the solver runs with them
+    assert np.all(np.isfinite(s.lr.x))
