@@ -9,6 +9,7 @@ Usage::
     python examples/train_ppo.py --timesteps 100000 --n-envs 2 --out runs/ppo
     python examples/train_ppo.py --env-id GranEnv/Level-v0 --out runs/level
     python examples/train_ppo.py --resume runs/ppo/final.zip --timesteps 40000 --out runs/ppo  # 40,000 more steps
+    python examples/train_ppo.py --clone-episodes 20 --out runs/ppo_cloned  # start from the scripted baseline
 """
 
 from __future__ import annotations
@@ -23,12 +24,12 @@ import numpy as np
 ENV_ID = "GranEnv/Excavate-v0"
 
 #: PPO settings of a run (``--n-steps`` sets ``n_steps``; ``batch_size`` shrinks to a smaller rollout);
-#: ``hyperparams/ppo.yml`` gives RL Zoo the same. State-dependent exploration (gSDE) with a tanh-squashed output
-#: keeps the actions' mean inside their bounds: a clipped Gaussian's mean can drift far past a bound, where
-#: sampling no longer reaches the other side (docs/training.md).
+#: ``hyperparams/ppo.yml`` gives RL Zoo the same.
 PPO_HYPERPARAMS = {"n_steps": 256, "batch_size": 128, "n_epochs": 5, "learning_rate": 3e-4, "gamma": 0.99,
-                   "gae_lambda": 0.95, "ent_coef": 0.005, "clip_range": 0.2, "use_sde": True, "sde_sample_freq": 4,
-                   "policy_kwargs": {"squash_output": True}}  # fmt: skip
+                   "gae_lambda": 0.95, "ent_coef": 0.005, "clip_range": 0.2}  # fmt: skip
+
+#: First seed of the scripted demonstrations of ``--clone-episodes`` (the evaluations use 1000 on).
+DEMO_SEED = 100
 
 
 
@@ -75,6 +76,80 @@ class ScriptedPolicy:
         if episode_start is not None and episode_start[0]:
             self.controller.reset()
         return self.controller.act()[None], state
+
+
+def scripted_demonstrations(episodes: int, gamma: float, env_kwargs: dict | None = None, env_id: str = ENV_ID,
+                            seed0: int = DEMO_SEED) -> tuple[dict, np.ndarray, np.ndarray]:  # fmt: skip
+    """Observations, actions and discounted returns-to-go of the task's scripted baseline on seeded episodes.
+
+    Episode ``k`` starts from ``reset(seed=seed0 + k)``. Returns the observations as a dict of
+    stacked arrays (one row per step), the actions (steps, action dims) and the returns (steps,).
+    """
+    import gymnasium as gym
+
+    import gran_env  # noqa: F401
+    from gran_env.scripted import policy_for
+
+    env = gym.make(env_id, **(env_kwargs or {}))
+    controller = policy_for(env)
+    observations, actions, returns = [], [], []
+    for k in range(episodes):
+        obs, _ = env.reset(seed=seed0 + k)
+        controller.reset()
+        rewards = []
+        while True:
+            action = controller.act()
+            observations.append(obs)
+            actions.append(action)
+            obs, reward, terminated, truncated, _ = env.step(action)
+            rewards.append(reward)
+            if terminated or truncated:
+                break
+        to_go = 0.0
+        episode_returns = []
+        for reward in reversed(rewards):
+            to_go = reward + gamma * to_go
+            episode_returns.append(to_go)
+        returns.extend(reversed(episode_returns))
+    env.close()
+    stacked = {key: np.stack([o[key] for o in observations]) for key in observations[0]}
+    return stacked, np.asarray(actions, dtype=np.float32), np.asarray(returns, dtype=np.float32)
+
+
+def clone_behaviour(model, demonstrations, epochs: int, batch_size: int = 128, seed: int = 0) -> list[float]:
+    """Fit ``model``'s policy to demonstrations (:func:`scripted_demonstrations`) before PPO trains it.
+
+    Minimizes the negative log-likelihood of the demonstrated actions plus half the squared error
+    of the value head against the returns-to-go, with the model's own optimizer, over ``epochs``
+    shuffled passes in minibatches of ``batch_size``. Returns the mean loss of each pass.
+    """
+    import torch
+    import torch.nn.functional as F
+    from stable_baselines3.common.utils import obs_as_tensor
+
+    observations, actions, returns = demonstrations
+    policy = model.policy
+    policy.set_training_mode(True)
+    obs = obs_as_tensor(observations, policy.device)
+    acts = torch.as_tensor(actions, device=policy.device)
+    rets = torch.as_tensor(returns, device=policy.device)
+    rng = np.random.default_rng(seed)
+    losses = []
+    for _ in range(epochs):
+        order = rng.permutation(len(acts))
+        total = 0.0
+        for start in range(0, len(order), batch_size):
+            rows = torch.as_tensor(order[start : start + batch_size], device=policy.device)
+            values, log_prob, _ = policy.evaluate_actions({k: v[rows] for k, v in obs.items()}, acts[rows])
+            loss = -log_prob.mean() + 0.5 * F.mse_loss(values.flatten(), rets[rows])
+            policy.optimizer.zero_grad()
+            loss.backward()
+            torch.nn.utils.clip_grad_norm_(policy.parameters(), model.max_grad_norm)
+            policy.optimizer.step()
+            total += loss.item() * len(rows)
+        losses.append(total / len(order))
+    policy.set_training_mode(False)
+    return losses
 
 
 def evaluate(make_policy, episodes: int, seed0: int = 1000, env_kwargs: dict | None = None,
@@ -204,7 +279,15 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--resume", metavar="MODEL", help="continue training this saved model (its hyperparameters) for "
                     "--timesteps more env steps; its workers add Monitor logs to those in --out, so the "
                     "learning curve covers the whole run")  # fmt: skip
+    ap.add_argument("--clone-episodes", type=int, default=0, metavar="N",
+                    help="start PPO from a policy cloned from the task's scripted baseline on N episodes (seeds "
+                    f"{DEMO_SEED} on; 0 = from scratch); the cloned model is saved as cloned.zip in --out")
+    ap.add_argument("--clone-epochs", type=int, default=20, help="passes over the demonstrations when cloning")
     args = ap.parse_args(argv)
+    if args.clone_episodes < 0 or args.clone_epochs < 1:
+        ap.error("--clone-episodes must be >= 0 and --clone-epochs >= 1")
+    if args.clone_episodes and args.resume:
+        ap.error("--clone-episodes starts a new model; it cannot be combined with --resume")
     if args.evaluate:
         evaluate_against_baselines(args.evaluate, args.eval_episodes, pathlib.Path(args.out), {"model": args.evaluate},
                                    env_kwargs=env_kwargs(args), env_id=args.env_id)  # fmt: skip
@@ -239,6 +322,12 @@ def main(argv: list[str] | None = None) -> int:
         model = PPO.load(args.resume, env=env, tensorboard_log=tensorboard)
     else:
         model = PPO("MultiInputPolicy", env, **hyperparams, seed=args.seed, verbose=0, tensorboard_log=tensorboard)
+        if args.clone_episodes:
+            demonstrations = scripted_demonstrations(args.clone_episodes, model.gamma, env_kwargs(args), args.env_id)
+            losses = clone_behaviour(model, demonstrations, args.clone_epochs, seed=args.seed)
+            print(f"cloned the scripted baseline: {len(demonstrations[1])} steps of {args.clone_episodes} episodes, "
+                  f"loss {losses[0]:.3f} -> {losses[-1]:.3f} over {args.clone_epochs} epochs")
+            model.save(out / "cloned")
     every = max(args.eval_every // args.n_envs, 1)
     callbacks = [
         EvalCallback(eval_env, n_eval_episodes=min(args.eval_episodes, 5), eval_freq=every,

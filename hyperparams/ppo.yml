@@ -14,11 +14,6 @@ GranEnv/Excavate-v0: &ppo
   gae_lambda: 0.95
   ent_coef: 0.005
   clip_range: 0.2
-  # state-dependent exploration with a tanh-squashed output: the actions' mean stays inside the bounds
-  use_sde: true
-  sde_sample_freq: 4
-  policy_kwargs:
-    squash_output: true
   # one numba thread per env (a runtime setting, not part of the task), as the example's workers
   env_kwargs:
     num_threads: 1

@@ -41,8 +41,11 @@ def contact_law(p: SimParams) -> Friction:
 
 
 def list_capacity(p: SimParams, max_radius: float) -> int:
-    """Slots of each neighbour list: ``p.max_neighbors``, or as many base particles as fill the reach of the
-    largest one (radius ``max_radius`` [m], plus a base radius and the margin) if that is more (adaptive mode)."""
+    """Slots of each neighbour list: ``p.max_neighbors``, or more for particles up to ``max_radius`` [m].
+
+    As many base particles as fill the reach of the largest one (its radius, a base radius and the
+    margin), if that is more (adaptive mode: merged particles among base ones).
+    """
     reach = max_radius + p.radius * (1.0 + p.neighbor_margin)
     return max(p.max_neighbors, math.ceil((reach / p.radius) ** 3))
 

@@ -196,6 +196,47 @@ def test_train_ppo_evaluates_through_evaluate_policy_on_episodes_seeded_1000_and
     assert result["success_rate"] == sum(success) / 2
 
 
+def test_train_ppo_clones_the_scripted_baseline_from_its_demonstrations():
+    """The demonstrations are the baseline's actions with their discounted returns-to-go; cloning fits them."""
+    import gymnasium as gym
+    import numpy as np
+    import torch
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.utils import obs_as_tensor
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    from gran_env.scripted import policy_for
+
+    train_ppo = _load_example("train_ppo.py")
+    kw = {"max_episode_steps": 30, "num_threads": 1}
+    obs, actions, returns = train_ppo.scripted_demonstrations(1, 0.9, kw)
+    assert len(actions) == len(returns) == len(obs["heightmap"]) == 30 and actions.shape[1] == 3
+    env = gym.make("GranEnv/Excavate-v0", **kw)  # the same episode again: the same actions and rewards
+    first, _ = env.reset(seed=train_ppo.DEMO_SEED)
+    controller = policy_for(env)
+    assert np.array_equal(first["heightmap"], obs["heightmap"][0])
+    rewards = []
+    for action in actions:
+        assert np.array_equal(controller.act(), action)
+        rewards.append(env.step(action)[1])
+    env.close()
+    np.testing.assert_allclose(returns[:-1] - 0.9 * returns[1:], rewards[:-1], atol=1e-5)
+    assert returns[-1] == pytest.approx(rewards[-1], abs=1e-6)
+
+    model = PPO("MultiInputPolicy", DummyVecEnv([lambda: gym.make("GranEnv/Excavate-v0", **kw)]), n_steps=64,
+                batch_size=32, seed=0)  # fmt: skip
+
+    def error():
+        with torch.no_grad():
+            mean = model.policy.get_distribution(obs_as_tensor(obs, model.device)).distribution.mean
+        return float(((mean.numpy() - actions) ** 2).mean())
+
+    before = error()
+    losses = train_ppo.clone_behaviour(model, (obs, actions, returns), epochs=30, batch_size=16)
+    after = error()
+    assert losses[-1] < losses[0] and after < 0.75 * before, (losses, before, after)
+
+
 def test_train_ppo_learning_curve_plots_the_monitor_logs(tmp_path):
     """A PNG from logs with ended episodes (fewer than the mean's window), none from logs without."""
     import gymnasium as gym

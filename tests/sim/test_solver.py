@@ -277,7 +277,8 @@ def test_adaptive_lists_hold_a_merged_particle_buried_in_base_ones():
     centre = np.array([0.3, 0.3, 0.25])
     lattice = lattice[np.linalg.norm(lattice - centre, axis=1) >= 1.5 * r]  # a hole the big one fills and overlaps
     x = np.vstack([centre, lattice])
-    s.add_particles(x, radius=np.r_[big, np.full(len(lattice), r)], mass=np.r_[16.0, np.ones(len(lattice))] * p.base_mass)
+    masses = np.r_[16.0, np.ones(len(lattice))] * p.base_mass
+    s.add_particles(x, radius=np.r_[big, np.full(len(lattice), r)], mass=masses)
     st = s.state
     s.grid.build(st.x, st.radius, st.n, s.solver.margin)  # the simulator's lists, at these positions
     count = int(s.grid.neighbors().count[0])
