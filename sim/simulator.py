@@ -39,8 +39,8 @@ class Simulator:
         capacity: maximum number of LR particles.
         obstacles: static axis-aligned boxes (B, 6) = centre, half extents [m], or None.
         bucket: the kinematic bucket, or None.
-        max_radius: the largest LR radius that will occur [m] (sets the grid cell); defaults to
-            ``params.radius``.
+        max_radius: the largest LR radius that will occur [m] (sets the neighbour reach and list
+            capacity); defaults to ``params.max_radius`` (the base radius in fixed mode).
         seed: seed of :attr:`rng`, the only random source of the simulation.
 
     Attributes:
@@ -85,7 +85,7 @@ class Simulator:
         self._still = BucketPose(np.eye(3), np.zeros(3))  # the pose without a bucket
         self.colliders = Colliders(self.domain_lo, self.domain_hi, self.obstacles, bucket is not None,
                                    bucket.boxes if bucket is not None else np.zeros((0, 6)))  # fmt: skip
-        self.max_radius = float(max_radius) if max_radius is not None else params.radius
+        self.max_radius = float(max_radius) if max_radius is not None else params.max_radius
         if self.max_radius < params.radius:
             raise ValueError(f"max_radius {self.max_radius} is below params.radius {params.radius}")
         self.solver = Solver(params, self.state, self.colliders, self.max_radius)
