@@ -9,7 +9,7 @@ Usage::
     python examples/train_ppo.py --timesteps 100000 --n-envs 2 --out runs/ppo
     python examples/train_ppo.py --env-id GranEnv/Level-v0 --out runs/level
     python examples/train_ppo.py --resume runs/ppo/final.zip --timesteps 40000 --out runs/ppo  # 40,000 more steps
-    python examples/train_ppo.py --clone-episodes 20 --out runs/ppo_cloned  # start from the scripted baseline
+    python examples/train_ppo.py --clone-episodes 40 --out runs/ppo_cloned  # start from the scripted baseline
 """
 
 from __future__ import annotations
@@ -30,7 +30,6 @@ PPO_HYPERPARAMS = {"n_steps": 256, "batch_size": 128, "n_epochs": 5, "learning_r
 
 #: First seed of the scripted demonstrations of ``--clone-episodes`` (the evaluations use 1000 on).
 DEMO_SEED = 100
-
 
 
 def env_kwargs(args: argparse.Namespace) -> dict:
@@ -282,7 +281,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--clone-episodes", type=int, default=0, metavar="N",
                     help="start PPO from a policy cloned from the task's scripted baseline on N episodes (seeds "
                     f"{DEMO_SEED} on; 0 = from scratch); the cloned model is saved as cloned.zip in --out")
-    ap.add_argument("--clone-epochs", type=int, default=20, help="passes over the demonstrations when cloning")
+    ap.add_argument("--clone-epochs", type=int, default=80, help="passes over the demonstrations when cloning")
     args = ap.parse_args(argv)
     if args.clone_episodes < 0 or args.clone_epochs < 1:
         ap.error("--clone-episodes must be >= 0 and --clone-epochs >= 1")
