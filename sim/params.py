@@ -42,9 +42,7 @@ def validate_fields(obj) -> None:
         integral = isinstance(value, (int, np.integer)) and not isinstance(value, bool)
         if spec["integer"]:
             if not integral:
-                raise ValueError(
-                    f"{type(obj).__name__}.{f.name} = {value!r} ({type(value).__name__}); expected an int"
-                )
+                raise ValueError(f"{type(obj).__name__}.{f.name} = {value!r} ({type(value).__name__}); expected an int")
         elif not (integral or isinstance(value, (float, np.floating))):
             raise ValueError(
                 f"{type(obj).__name__}.{f.name} = {value!r} ({type(value).__name__}); expected a number (int or float)"
@@ -58,9 +56,11 @@ def validate_fields(obj) -> None:
             raise ValueError(f"{type(obj).__name__}.{f.name} = {value!r} is not finite; allowed {bracket}{lo}, {hi}]")
         below = value <= lo if spec["lo_open"] else value < lo
         if below or value > hi:
-            raise ValueError(
-                f"{type(obj).__name__}.{f.name} = {value!r} is out of range; allowed {bracket}{lo}, {hi}]"
-            )
+            raise ValueError(f"{type(obj).__name__}.{f.name} = {value!r} is out of range; allowed {bracket}{lo}, {hi}]")
+
+
+#: The values of :attr:`SimParams.solver`.
+SOLVERS = ("jacobi", "gauss_seidel")
 
 
 @dataclass(frozen=True)
@@ -91,6 +91,10 @@ class SimParams:
     solve's split; 0: shares by inverse mass alone."""
     relaxation: float = bounded_float(1.8, 0.0, 2.0, lo_open=True)
     """Over-relaxation factor applied to the averaged Jacobi correction (dimensionless)."""
+    solver: str = field(default="jacobi")
+    """How a substep's passes run: ``"jacobi"`` (each particle corrected from its partners' positions
+    of the last pass, the paper's) or ``"gauss_seidel"`` (in place, slab by slab, race-free:
+    :mod:`sim.kernels.sweep`; converges in fewer ``iterations``)."""
     gravity: float = bounded_float(9.81, 0.0, 100.0)
     """Gravitational acceleration along -z [m/s^2]."""
     damping: float = bounded_float(0.0, 0.0, 100.0)
@@ -197,6 +201,8 @@ class SimParams:
             raise ValueError(
                 f"SimParams.adaptive = {self.adaptive!r} ({type(self.adaptive).__name__}); expected a bool"
             )
+        if self.solver not in SOLVERS:
+            raise ValueError(f"SimParams.solver = {self.solver!r}; allowed {', '.join(map(repr, SOLVERS))}")
         if self.adaptive_merge_offset > self.adaptive_split_offset:
             raise ValueError(
                 f"SimParams.adaptive_merge_offset = {self.adaptive_merge_offset!r} is out of range; "

@@ -5,10 +5,11 @@ from __future__ import annotations
 import math
 import time
 
+import numba
 import numpy as np
 
 from sim.bucket import Bucket
-from sim.kernels.groups import BucketPose, Colliders, Contacts, Friction, Held, WallContacts
+from sim.kernels.groups import BucketPose, Colliders, Contacts, Friction, Held, Slabs, WallContacts
 from sim.kernels.held import attach_held, permute_held
 from sim.kernels.neighbors import permute_particles
 from sim.kernels.pbd import (
@@ -24,6 +25,7 @@ from sim.kernels.pbd import (
     solve_iterations,
     update_velocities,
 )
+from sim.kernels.sweep import MAX_WORKERS, gauss_seidel_iterations, order_slabs, slab_buffers
 from sim.neighbors import NeighborGrid
 from sim.params import SimParams
 from sim.state import FLAG_ASLEEP, FLAG_GRAINS_STALE, FLAG_MOVED, FLAG_RESTING, FLAG_SETTLE, HELD_SLOTS, ParticleState
@@ -49,6 +51,9 @@ def list_capacity(p: SimParams, max_radius: float) -> int:
     reach = max_radius + p.radius * (1.0 + p.neighbor_margin)
     return max(p.max_neighbors, math.ceil((reach / p.radius) ** 3))
 
+
+#: Most slabs of the Gauss-Seidel sweep (``SimParams.solver``; see :func:`sim.kernels.sweep.order_slabs`).
+MAX_SLABS = 4096
 
 #: Height of the load's box over the bucket floor in :func:`add_bucket_wrench` [m]: unbounded in effect.
 LOAD_TOP = 1e6
@@ -109,6 +114,8 @@ class Solver:
         self.n_builds = 0
         self.wrench = np.zeros(6)
         self._x_solve = np.zeros((cap, 3))  # positions before the constraints, for the wrench
+        self._slabs = slab_buffers(cap, MAX_SLABS)  # (slab, start, order, scratch, bounds): the Gauss-Seidel sweep
+        self._n_slabs = 1
         self._load = np.zeros(6)
 
     def set_cohesion(self, params: SimParams) -> None:
@@ -142,8 +149,7 @@ class Solver:
             keep = dt / (1.0 + self.params.damping * dt)
             np.multiply(s.v_held[:n], -keep, out=self._x_solve[:n])
             np.add(self._x_solve[:n], s.x_pred[:n], out=self._x_solve[:n])
-        solve_iterations(self.params.iterations, s.x_pred, s.x_prev, s.correction, n, s.radius, s.inv_mass,
-                         self.contacts, self.walls, self.colliders, end, motion, self.friction)  # fmt: skip
+        self._solve(end, motion)
         update_velocities(s.x, s.x_prev, s.x_pred, s.v, s.v_held, s.flags, n, dt,
                           self._rules[FLAG_SETTLE if settle else 0], self._v_start, s.radius, self.walls,
                           self.colliders, end, self.contacts.frozen)  # fmt: skip
@@ -157,6 +163,18 @@ class Solver:
                               self._load, self.wrench)  # fmt: skip
             bucket.end_substep()
         return t_lists
+
+    def _solve(self, pose: BucketPose, motion: BucketPose) -> None:
+        """The substep's friction passes on the predicted positions, the bucket at ``pose`` after ``motion``."""
+        s, p = self.state, self.params
+        if p.solver == "gauss_seidel":
+            _, start, order, _, bounds = self._slabs
+            slabs = Slabs(start, order, self._n_slabs, min(numba.get_num_threads(), MAX_WORKERS), bounds)
+            gauss_seidel_iterations(p.iterations, s.x_pred, s.x_prev, slabs, s.radius, s.inv_mass, self.contacts,
+                                    self.walls, self.colliders, pose, motion, self.friction)  # fmt: skip
+        else:
+            solve_iterations(p.iterations, s.x_pred, s.x_prev, s.correction, s.n, s.radius, s.inv_mass,
+                             self.contacts, self.walls, self.colliders, pose, motion, self.friction)  # fmt: skip
 
     def _stabilize_start(self, pose: BucketPose) -> None:
         """Pre-stabilization: contacts evaluated at the start positions move start and predicted ones.
@@ -210,8 +228,8 @@ class Solver:
                           s.surface), s.flags, s.level, s.correction, self._tmp1)  # fmt: skip
         permute_held(self.grid.order, n, self._tmp1, self._held, s.held_wall, self._held_tmp)
         self.grid.build(positions, s.radius, n, self.margin, sorted_=True)
-        self.attach_held()
         self._x_build[:n] = positions[:n]
+        self.attach_held()
         self._valid = True
         self.n_builds += 1
 
@@ -222,6 +240,8 @@ class Solver:
         """
         s = self.state
         attach_held(s.n, s.radius, self.grid.neighbors(), self._held, self.contacts)
+        if self.params.solver == "gauss_seidel":  # the sweep's slabs follow the lists (at their build positions)
+            self._n_slabs = order_slabs(self._x_build, s.n, self.contacts, MAX_SLABS, *self._slabs[:4])
 
     def build_positions(self) -> np.ndarray:
         """Where the current lists were built [m], (n, 3) copy (part of a snapshot)."""

@@ -94,6 +94,21 @@ class Contacts(NamedTuple):
     inverse-mass array itself."""
 
 
+class Slabs(NamedTuple):
+    """The Gauss-Seidel sweep's x-slabs (``sim.kernels.sweep``) and how the threads share them."""
+
+    start: np.ndarray
+    """First slot of each slab in ``order``, (>= count + 1,) int64."""
+    order: np.ndarray
+    """Particle rows by slab, ascending within one, (>= n,) int64: slab ``s`` is ``order[start[s]:start[s + 1]]``."""
+    count: int
+    """Number of slabs."""
+    workers: int
+    """Threads that share each colour's slabs."""
+    bounds: np.ndarray
+    """Scratch: each colour's runs of slabs, one a worker, (2, >= workers + 1) int64."""
+
+
 class WallContacts(NamedTuple):
     """Per particle contacts with the colliders: held distances and per-slot accumulators.
 

@@ -1,0 +1,88 @@
+"""The Gauss-Seidel solve (``SimParams.solver = "gauss_seidel"``, :mod:`sim.kernels.sweep`)."""
+
+import numpy as np
+import pytest
+
+import sim
+from sim.kernels.sweep import order_slabs
+from sim.solver import MAX_SLABS
+
+
+def _column(solver, iterations):
+    """20 touching particles stacked on the floor, falling at 1 m/s: one substep presses them together."""
+    p = sim.SimParams(solver=solver, iterations=iterations, substeps=1, sleep_speed=0.0)
+    s = sim.Simulator(p, domain_lo=[0, 0, 0], domain_hi=[1, 1, 2], capacity=20)
+    r = p.radius
+    s.add_particles([[0.5, 0.5, r + 2.0 * r * k] for k in range(20)], v=np.tile([0.0, 0.0, -1.0], (20, 1)))
+    return s
+
+
+def _worst_overlap(s):
+    z = np.sort(s.lr.x[:, 2])
+    return max(float(2 * s.params.radius - np.diff(z).min()), 0.0)
+
+
+@pytest.mark.parametrize("iterations", [2, 3, 4])
+def test_gauss_seidel_leaves_less_overlap_than_jacobi_in_twice_the_passes(iterations):
+    """In place, the floor's push climbs the falling column within a pass; Jacobi's one contact a pass."""
+    worst = {}
+    for solver, passes in (("jacobi", 2 * iterations), ("gauss_seidel", iterations)):
+        s = _column(solver, passes)
+        s.step(1)
+        worst[solver] = _worst_overlap(s)
+    assert 0.0 < worst["gauss_seidel"] < worst["jacobi"], worst
+
+
+def test_slabs_keep_every_contact_within_one_slab_or_two_neighbouring_ones():
+    s = sim.scenes.build("excavator", scale=0.1, hr_per_lr=0, solver="gauss_seidel")
+    s.step(10)
+    sv, n = s.solver, s.lr.n
+    slab, start, order, _, _ = sv._slabs
+    count = sv._n_slabs
+    assert 3 <= count <= MAX_SLABS
+    c = sv.contacts
+    for i in range(n):
+        partners = c.row[i, : c.count[i]]
+        assert np.all(np.abs(slab[partners] - slab[i]) <= 1)
+    members = [order[start[k] : start[k + 1]] for k in range(count)]
+    assert sorted(np.concatenate(members).tolist()) == list(range(n))  # each particle once
+    assert all(np.all(np.diff(m) > 0) for m in members)  # ascending within a slab
+    xb = sv.build_positions()[:, 0]
+    assert all(xb[a].max() <= xb[b].min() for a, b in zip(members, members[1:], strict=False) if len(a) and len(b))
+
+
+def test_slab_count_is_capped():
+    s = sim.scenes.build("excavator", scale=0.1, hr_per_lr=0, solver="gauss_seidel")
+    s.step(1)
+    sv, n = s.solver, s.lr.n
+    slab, start, order, widest, _ = (a.copy() for a in sv._slabs)
+    assert order_slabs(sv.build_positions(), n, sv.contacts, 2, slab, start, order, widest) == 2
+    assert set(slab[:n].tolist()) == {0, 1} and start[2] == n
+
+
+@pytest.mark.parametrize("adaptive", [False, True])
+def test_gauss_seidel_is_bit_identical_with_one_and_two_threads(adaptive, threads):
+    runs = []
+    for k in (1, 2):
+        threads(k)
+        s = sim.scenes.build("excavator", seed=3, scale=0.1, adaptive=adaptive, solver="gauss_seidel")
+        s.step(40)
+        runs.append(s.snapshot())
+    for key in runs[0]:
+        np.testing.assert_array_equal(runs[0][key], runs[1][key], err_msg=key)
+
+
+def test_gauss_seidel_snapshot_restore_continues_bit_identically():
+    s = sim.scenes.build("excavator", scale=0.1, solver="gauss_seidel")
+    s.step(10)
+    snap = s.snapshot()
+    s.step(10)
+    ref = s.lr.x.copy()
+    s.restore(snap)
+    s.step(10)
+    np.testing.assert_array_equal(s.lr.x, ref)
+
+
+def test_an_unknown_solver_is_refused_by_name():
+    with pytest.raises(ValueError, match=r"SimParams.solver = 'sor'; allowed 'jacobi', 'gauss_seidel'"):
+        sim.SimParams(solver="sor")
