@@ -9,14 +9,14 @@ from typing import Literal
 import numpy as np
 
 from gran_env.soils import SOILS
-from sim.params import SimParams, bounded_float, bounded_int, validate_fields
+from sim.params import SOLVERS, SimParams, bounded_float, bounded_int, validate_fields
 
 #: The soil's kinetic friction coefficient as a fraction of its static one.
 KINETIC_FRICTION_RATIO = 0.75
 
 #: The text fields of :class:`ExcavationConfig` and their allowed values.
 _CHOICES = {"action_mode": ("planar", "spatial"), "heightmap_format": ("uint8", "float32"),
-            "grain_update": ("frame", "step"), "task": ("dump", "trench", "level"),
+            "grain_update": ("frame", "step"), "task": ("dump", "trench", "level"), "solver": SOLVERS,
             "soil": tuple(SOILS)}  # fmt: skip
 
 #: The soil range fields of :class:`ExcavationConfig` and the bounds of their values.
@@ -82,6 +82,9 @@ class ExcavationConfig:
     """Simulator frame [s]; ``control_dt`` is rounded to whole frames."""
     substeps: int = bounded_int(4, 1, 16)
     """PBD substeps per frame."""
+    solver: Literal["gauss_seidel", "jacobi"] = "gauss_seidel"
+    """How a substep's passes run (``SimParams.solver``): ``gauss_seidel`` (in place, slab by slab;
+    the soil's Gauss-Seidel passes) or ``jacobi`` (the paper's; the soil's Jacobi passes, more)."""
     sleep_speed: float = bounded_float(0.02, 0.0, 1.0)
     """LR particles slower than this after a substep sleep [m/s] (``SimParams.sleep_speed``)."""
     shock_propagation: float = bounded_float(0.0, 0.0, 10.0)
@@ -179,7 +182,8 @@ class ExcavationConfig:
         return SimParams(frame_dt=self.frame_dt, substeps=self.substeps, sleep_speed=self.sleep_speed,
                          shock_propagation=self.shock_propagation, friction_static=friction_static,
                          friction_kinetic=KINETIC_FRICTION_RATIO * friction_static, density=density,
-                         cohesion=cohesion, iterations=SOILS[self.soil].iterations, adaptive=self.adaptive,
+                         cohesion=cohesion, solver=self.solver, iterations=SOILS[self.soil].iterations(self.solver),
+                         adaptive=self.adaptive,
                          adaptive_max_mass=self.adaptive_max_mass)  # fmt: skip
 
     @classmethod

@@ -4,6 +4,7 @@ Usage::
 
     python -m sim.bench --scene piling --frames 300 --json bench.json
     python -m sim.bench --scene all --mode both --frames 300    # the paper's Table 1 layout
+    python -m sim.bench --scene excavator --solver gauss_seidel --iterations 3
 
 Numba compilation and cache loading are excluded from the statistics: before the timed run a
 small copy of the scene runs :data:`WARM_UP_FRAMES` frames in each mode (long enough for the
@@ -25,6 +26,7 @@ import time
 import numba
 
 from sim import PHASES, scenes
+from sim.params import SOLVERS
 
 
 def _stats(samples: dict[str, list[float]], counts: list[int], hr: list[int]) -> dict:
@@ -70,7 +72,7 @@ def run(scene: str, frames: int, *, scale: float = 1.0, seed: int = 0, modes=("f
             counts[m].append(sim.lr.n)
             hr[m].append(sim.stats()["n_hr"])
     out = {"scene": scene, "frames": frames, "scale": scale, "threads": numba.get_num_threads(),
-           "cpu": platform.processor() or platform.machine()}  # fmt: skip
+           "cpu": platform.processor() or platform.machine(), "overrides": overrides}  # fmt: skip
     for m in modes:
         out[m] = _stats(samples[m], counts[m], hr[m])
         out[m]["heightmap_ms"] = _heightmap_ms(sims[m])
@@ -138,13 +140,18 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--frames", type=int, default=300)
     ap.add_argument("--scale", type=float, default=1.0)
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--solver", choices=SOLVERS, default="jacobi", help="the substep's passes (SimParams.solver)")
+    ap.add_argument("--iterations", type=int, default=None, help="passes per substep (default: SimParams')")
     ap.add_argument("--json", metavar="PATH", help="also write the result to this file")
     args = ap.parse_args(argv)
     if args.frames < 1:
         ap.error("--frames must be positive")
+    if args.iterations is not None and args.iterations < 1:
+        ap.error("--iterations must be positive")
+    solve = {"solver": args.solver} | ({} if args.iterations is None else {"iterations": args.iterations})
     modes = ("fixed", "adaptive") if args.mode == "both" else (args.mode,)
     names = scenes.NAMES if args.scene == "all" else (args.scene,)
-    results = [run(name, args.frames, scale=args.scale, seed=args.seed, modes=modes) for name in names]
+    results = [run(name, args.frames, scale=args.scale, seed=args.seed, modes=modes, **solve) for name in names]
     emit_json(results[0] if len(results) == 1 else {"results": results}, args.json)
     if args.mode == "both":
         print(table(results))

@@ -10,6 +10,7 @@ import gran_env  # noqa: F401
 import sim
 from gran_env.config import KINETIC_FRICTION_RATIO, ExcavationConfig
 from gran_env.soils import SOILS
+from sim.params import SOLVERS
 from sim.scenes import cut_edge, repose_angle, slope_angle, vertical_cut
 
 
@@ -23,7 +24,7 @@ def test_each_soil_draws_its_ranges_into_the_simulator_and_round_trips_the_state
         assert ranges["friction_range"][0] <= p.friction_static <= ranges["friction_range"][1]
         assert ranges["cohesion_range"][0] <= p.cohesion <= ranges["cohesion_range"][1]
         assert ranges["density_range"][0] <= p.density <= ranges["density_range"][1]
-        assert p.iterations == SOILS[soil].iterations
+        assert p.iterations == SOILS[soil].iterations(env.unwrapped.config.solver)
     env.step(env.action_space.sample())
     state = env.unwrapped.get_state()
     other = gym.make("GranEnv/Excavate-v1", soil=soil)
@@ -49,8 +50,8 @@ def test_the_default_soil_is_todays_dry_sand_and_ranges_can_be_overridden():
         ExcavationConfig(cohesion_range=(5.0, 1.0))
 
 
-def _soil_params(soil: str, friction: float, cohesion: float) -> sim.SimParams:
-    return ExcavationConfig(soil=soil).sim_params(friction, 1650.0, cohesion)
+def _soil_params(soil: str, friction: float, cohesion: float, solver: str) -> sim.SimParams:
+    return ExcavationConfig(soil=soil, solver=solver).sim_params(friction, 1650.0, cohesion)
 
 
 def _cut(params, seed):
@@ -58,12 +59,13 @@ def _cut(params, seed):
 
 
 @pytest.mark.slow
+@pytest.mark.parametrize("solver", SOLVERS)
 @pytest.mark.parametrize("soil", ["moist_sand", "clay"])
-def test_a_vertical_cut_stands_for_2_s_in_the_cohesive_soils(soil):
+def test_a_vertical_cut_stands_for_2_s_in_the_cohesive_soils(soil, solver):
     """At the weakest end of the preset (least friction and cohesion): the top edge moves < one base radius."""
     s = SOILS[soil]
     for seed in (0, 1):
-        cut = _cut(_soil_params(soil, s.friction_range[0], s.cohesion_range[0]), seed)
+        cut = _cut(_soil_params(soil, s.friction_range[0], s.cohesion_range[0], solver), seed)
         face = cut.lr.x[:, 0].max()
         edge = cut_edge(cut)
         assert 0.28 <= edge[1] + cut.params.radius <= 0.38  # a face about 0.3 m high
@@ -73,10 +75,11 @@ def test_a_vertical_cut_stands_for_2_s_in_the_cohesive_soils(soil):
 
 
 @pytest.mark.slow
-def test_a_dry_sand_cut_slumps_to_within_5_degrees_of_the_angle_of_repose_of_a_pile():
+@pytest.mark.parametrize("solver", SOLVERS)
+def test_a_dry_sand_cut_slumps_to_within_5_degrees_of_the_angle_of_repose_of_a_pile(solver):
     """The mean slump angle of three cuts, against a poured pile of the same sand (mid-range friction)."""
     mu = float(np.mean(SOILS["dry_sand"].friction_range))
-    params = _soil_params("dry_sand", mu, 0.0)
+    params = _soil_params("dry_sand", mu, 0.0, solver)
     angles = []
     for seed in range(3):
         cut = _cut(params, seed)

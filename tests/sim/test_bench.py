@@ -1,5 +1,7 @@
 import json
 
+import pytest
+
 from sim import PHASES, bench
 
 
@@ -11,6 +13,16 @@ def test_bench_prints_and_writes_phase_timings(tmp_path, capsys):
     assert printed["scene"] == written["scene"] == "compact_box"
     assert set(written["fixed"]["mean_ms"]) == set(PHASES)
     assert written["fixed"]["mean_ms"]["total"] > 0 and written["fixed"]["n_lr_mean"] > 0
+
+
+def test_bench_times_the_solver_it_is_given(capsys):
+    assert bench.main(["--scene", "excavator", "--frames", "2", "--scale", "0.05", "--solver", "gauss_seidel",
+                       "--iterations", "3"]) == 0  # fmt: skip
+    assert json.loads(capsys.readouterr().out)["overrides"] == {"solver": "gauss_seidel", "iterations": 3}
+    for bad in (["--solver", "sor"], ["--iterations", "0"]):
+        with pytest.raises(SystemExit):
+            bench.main(["--frames", "2", *bad])
+    assert "--iterations must be positive" in capsys.readouterr().err
 
 
 def test_bench_both_modes_prints_table1_layout(capsys):
