@@ -5,11 +5,10 @@ from __future__ import annotations
 import math
 import time
 
-import numba
 import numpy as np
 
 from sim.bucket import Bucket
-from sim.kernels.groups import BucketPose, Colliders, Contacts, Friction, Held, Slabs, WallContacts
+from sim.kernels.groups import BucketPose, Colliders, Contacts, Friction, Held, WallContacts
 from sim.kernels.held import attach_held, permute_held
 from sim.kernels.neighbors import permute_particles
 from sim.kernels.pbd import (
@@ -25,10 +24,11 @@ from sim.kernels.pbd import (
     solve_iterations,
     update_velocities,
 )
-from sim.kernels.sweep import MAX_WORKERS, gauss_seidel_iterations, order_slabs, slab_buffers
+from sim.kernels.sweep import gauss_seidel_iterations
 from sim.neighbors import NeighborGrid
 from sim.params import SimParams
 from sim.state import FLAG_ASLEEP, FLAG_GRAINS_STALE, FLAG_MOVED, FLAG_RESTING, FLAG_SETTLE, HELD_SLOTS, ParticleState
+from sim.sweep import SlabSweep
 
 #: The lists are rebuilt once some particle has moved this fraction of the margin since the last
 #: build (a Verlet skin: two particles closing in each by less than half the margin stay listed).
@@ -52,9 +52,6 @@ def list_capacity(p: SimParams, max_radius: float) -> int:
     return max(p.max_neighbors, math.ceil((reach / p.radius) ** 3))
 
 
-#: Most slabs of the Gauss-Seidel sweep (``SimParams.solver``; see :func:`sim.kernels.sweep.order_slabs`).
-MAX_SLABS = 4096
-
 #: Height of the load's box over the bucket floor in :func:`add_bucket_wrench` [m]: unbounded in effect.
 LOAD_TOP = 1e6
 
@@ -73,6 +70,7 @@ class Solver:
             at the last build. margin: that extra distance [m]. n_builds: list builds so far.
         contacts: the contact lists (neighbour lists plus held contacts) with their accumulators.
         walls: held collider distances and per-collider accumulators.
+        sweep: the slabs of the Gauss-Seidel passes (:class:`~sim.sweep.SlabSweep`), None with Jacobi's.
         wrench: force [N] and torque [N m] (about the bucket origin) of the particles on the bucket,
             summed over the substeps since the owner last zeroed it, (6,).
     """
@@ -114,8 +112,7 @@ class Solver:
         self.n_builds = 0
         self.wrench = np.zeros(6)
         self._x_solve = np.zeros((cap, 3))  # positions before the constraints, for the wrench
-        self._slabs = slab_buffers(cap, MAX_SLABS)  # (slab, start, order, scratch, bounds): the Gauss-Seidel sweep
-        self._n_slabs = 1
+        self.sweep = SlabSweep(cap) if p.solver == "gauss_seidel" else None
         self._load = np.zeros(6)
 
     def set_cohesion(self, params: SimParams) -> None:
@@ -167,11 +164,9 @@ class Solver:
     def _solve(self, pose: BucketPose, motion: BucketPose) -> None:
         """The substep's friction passes on the predicted positions, the bucket at ``pose`` after ``motion``."""
         s, p = self.state, self.params
-        if p.solver == "gauss_seidel":
-            _, start, order, _, bounds = self._slabs
-            slabs = Slabs(start, order, self._n_slabs, min(numba.get_num_threads(), MAX_WORKERS), bounds)
-            gauss_seidel_iterations(p.iterations, s.x_pred, s.x_prev, slabs, s.radius, s.inv_mass, self.contacts,
-                                    self.walls, self.colliders, pose, motion, self.friction)  # fmt: skip
+        if self.sweep is not None:
+            gauss_seidel_iterations(p.iterations, s.x_pred, s.x_prev, self.sweep.slabs(), s.radius, s.inv_mass,
+                                    self.contacts, self.walls, self.colliders, pose, motion, self.friction)  # fmt: skip
         else:
             solve_iterations(p.iterations, s.x_pred, s.x_prev, s.correction, s.n, s.radius, s.inv_mass,
                              self.contacts, self.walls, self.colliders, pose, motion, self.friction)  # fmt: skip
@@ -240,8 +235,8 @@ class Solver:
         """
         s = self.state
         attach_held(s.n, s.radius, self.grid.neighbors(), self._held, self.contacts)
-        if self.params.solver == "gauss_seidel":  # the sweep's slabs follow the lists (at their build positions)
-            self._n_slabs = order_slabs(self._x_build, s.n, self.contacts, MAX_SLABS, *self._slabs[:4])
+        if self.sweep is not None:  # the sweep's slabs follow the lists (at their build positions)
+            self.sweep.update(self._x_build, s.n, self.contacts)
 
     def build_positions(self) -> np.ndarray:
         """Where the current lists were built [m], (n, 3) copy (part of a snapshot)."""

@@ -11,7 +11,6 @@ crosses the packing within one pass: the solve converges in fewer passes than Ja
 
 import math
 
-import numpy as np
 from numba import prange
 
 from sim._jit import njit, pnjit
@@ -132,10 +131,3 @@ def gauss_seidel_iterations(iterations, pos, ref, slabs, radius, inv_mass, conta
         for colour in range(2):
             _sweep_colour(colour, bounds[colour], slabs, pos, ref, radius, inv_mass, contacts, walls, col, pose,
                           motion, mu, it == 0, ball)  # fmt: skip
-
-
-def slab_buffers(capacity: int, max_slabs: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Preallocated (slab, start, order, widest, bounds) arrays of :func:`order_slabs` and the sweep."""
-    return (np.zeros(capacity, dtype=np.int64), np.zeros(max_slabs + 1, dtype=np.int64),
-            np.zeros(capacity, dtype=np.int64), np.zeros(capacity),
-            np.zeros((2, MAX_WORKERS + 1), dtype=np.int64))  # fmt: skip

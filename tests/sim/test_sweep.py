@@ -5,7 +5,7 @@ import pytest
 
 import sim
 from sim.kernels.sweep import order_slabs
-from sim.solver import MAX_SLABS
+from sim.sweep import MAX_SLABS
 
 
 def _column(solver, iterations):
@@ -37,8 +37,7 @@ def test_slabs_keep_every_contact_within_one_slab_or_two_neighbouring_ones():
     s = sim.scenes.build("excavator", scale=0.1, hr_per_lr=0, solver="gauss_seidel")
     s.step(10)
     sv, n = s.solver, s.lr.n
-    slab, start, order, _, _ = sv._slabs
-    count = sv._n_slabs
+    slab, start, order, count = sv.sweep.slab, sv.sweep.start, sv.sweep.order, sv.sweep.count
     assert 3 <= count <= MAX_SLABS
     c = sv.contacts
     for i in range(n):
@@ -55,7 +54,12 @@ def test_slab_count_is_capped():
     s = sim.scenes.build("excavator", scale=0.1, hr_per_lr=0, solver="gauss_seidel")
     s.step(1)
     sv, n = s.solver, s.lr.n
-    slab, start, order, widest, _ = (a.copy() for a in sv._slabs)
+    slab, start, order, widest = (
+        np.zeros(n, dtype=np.int64),
+        np.zeros(3, dtype=np.int64),
+        np.zeros(n, dtype=np.int64),
+        np.zeros(n),
+    )
     assert order_slabs(sv.build_positions(), n, sv.contacts, 2, slab, start, order, widest) == 2
     assert set(slab[:n].tolist()) == {0, 1} and start[2] == n
 
