@@ -41,7 +41,8 @@ def order_slabs(x, n, contacts, max_slabs, slab, start, order, widest):
     partners share a slab or lie in neighbouring ones; at most ``max_slabs`` slabs. Writes
     ``slab`` (>= n,) int64, the slab of each particle, and (:func:`counting_sort`) ``start``
     (>= max_slabs + 1,) and ``order`` (>= n,) int64 of a :class:`~sim.kernels.groups.Slabs`.
-    ``widest`` (>= n,) is scratch.
+    ``widest`` (>= n,) is scratch. Positions that are not finite make one slab (never an index
+    out of range).
     """
     if n == 0:
         start[0] = 0
@@ -55,11 +56,20 @@ def order_slabs(x, n, contacts, max_slabs, slab, start, order, widest):
         lo = min(lo, x[i, 0])
         hi = max(hi, x[i, 0])
         reach = max(reach, widest[i])
-    # strictly wider than every contact: floor((x_i - lo) / width) then differs by at most one
-    width = max(reach, (hi - lo) / max_slabs) * (1.0 + 1e-9) + 1e-12
-    count = min(int((hi - lo) / width) + 1, max_slabs)
+    count = 1  # one slab (swept by one thread) if the positions are not finite: the caller reports them
+    width = 1.0
+    if math.isfinite(lo) and math.isfinite(hi) and math.isfinite(reach):
+        # strictly wider than every contact: floor((x_i - lo) / width) then differs by at most one
+        width = max(reach, (hi - lo) / max_slabs) * (1.0 + 1e-9) + 1e-12
+        count = min(int((hi - lo) / width) + 1, max_slabs)
     for i in range(n):
-        slab[i] = min(int((x[i, 0] - lo) / width), count - 1)
+        q = (x[i, 0] - lo) / width if count > 1 else 0.0
+        if q >= count - 1:
+            slab[i] = count - 1
+        elif q >= 1.0:
+            slab[i] = int(q)
+        else:  # also a non-finite position
+            slab[i] = 0
     counting_sort(slab, n, count, start, order)
     return count
 

@@ -87,6 +87,17 @@ def test_gauss_seidel_snapshot_restore_continues_bit_identically():
     np.testing.assert_array_equal(s.lr.x, ref)
 
 
+def test_a_non_finite_state_raises_simulation_error_and_the_simulator_survives():
+    s = sim.Simulator(sim.SimParams(solver="gauss_seidel"), domain_lo=[0, 0, 0], domain_hi=[2, 2, 1], capacity=10)
+    s.add_particles([[1.0, 1.0, 0.5], [1.05, 1.0, 0.5]])
+    s.state.v[0, 0] = np.inf
+    with pytest.raises(sim.SimulationError, match="non-finite"):
+        s.step(1)
+    assert s.solver.sweep.count == 1
+    with pytest.raises(ValueError):
+        s.step(0)
+
+
 def test_an_unknown_solver_is_refused_by_name():
     with pytest.raises(ValueError, match=r"SimParams.solver = 'sor'; allowed 'jacobi', 'gauss_seidel'"):
         sim.SimParams(solver="sor")
