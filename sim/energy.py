@@ -90,7 +90,6 @@ def run(scene: str, frames: int, *, scale: float = 1.0, seed: int = 0) -> dict:
     pass_ratios = [r["after_pass"] / r["before"] for r in rows if r["before"] > 0]
     sub_ratios = [r["after_substep"] / r["after_substep_without_pass"] for r in rows
                   if r["after_substep_without_pass"] > 0]  # fmt: skip
-
     def excess(r, key):
         return r[key] - (1 + TOLERANCE) * r[key + "_without_pass"] - r["changed"] * floor_per_particle
 

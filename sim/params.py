@@ -42,7 +42,9 @@ def validate_fields(obj) -> None:
         integral = isinstance(value, (int, np.integer)) and not isinstance(value, bool)
         if spec["integer"]:
             if not integral:
-                raise ValueError(f"{type(obj).__name__}.{f.name} = {value!r} ({type(value).__name__}); expected an int")
+                raise ValueError(
+                    f"{type(obj).__name__}.{f.name} = {value!r} ({type(value).__name__}); expected an int"
+                )
         elif not (integral or isinstance(value, (float, np.floating))):
             raise ValueError(
                 f"{type(obj).__name__}.{f.name} = {value!r} ({type(value).__name__}); expected a number (int or float)"
@@ -56,7 +58,9 @@ def validate_fields(obj) -> None:
             raise ValueError(f"{type(obj).__name__}.{f.name} = {value!r} is not finite; allowed {bracket}{lo}, {hi}]")
         below = value <= lo if spec["lo_open"] else value < lo
         if below or value > hi:
-            raise ValueError(f"{type(obj).__name__}.{f.name} = {value!r} is out of range; allowed {bracket}{lo}, {hi}]")
+            raise ValueError(
+                f"{type(obj).__name__}.{f.name} = {value!r} is out of range; allowed {bracket}{lo}, {hi}]"
+            )
 
 
 #: The values of :attr:`SimParams.solver`.

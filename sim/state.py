@@ -78,25 +78,8 @@ class ParticleState:
             the solver swaps it with ``x_prev`` / ``x_pred``, so hold no references to those.
     """
 
-    FIELDS = (
-        "x",
-        "x_prev",
-        "x_pred",
-        "v",
-        "v_held",
-        "mass",
-        "inv_mass",
-        "radius",
-        "flags",
-        "level",
-        "cooldown",
-        "calm",
-        "held_count",
-        "held_row",
-        "held_dist",
-        "held_wall",
-        "d_grains",
-    )
+    FIELDS = ("x", "x_prev", "x_pred", "v", "v_held", "mass", "inv_mass", "radius", "flags", "level", "cooldown",
+              "calm", "held_count", "held_row", "held_dist", "held_wall", "d_grains")
 
     def __init__(self, capacity: int) -> None:
         if isinstance(capacity, bool) or not isinstance(capacity, (int, np.integer)) or capacity < 1:

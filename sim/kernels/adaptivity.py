@@ -269,11 +269,8 @@ def could_change(lr, held, held_wall, n, heavy_mass, calm_time):
     mass, cooldown, calm, flags, radius = lr.mass, lr.cooldown, lr.calm, lr.flags, lr.radius
     held_count = held.count
     for i in range(n):
-        if (
-            held_count[i] > 0
-            or may_split(i, mass, cooldown, flags, heavy_mass)
-            or may_merge(i, calm, cooldown, flags, calm_time)
-        ):
+        if held_count[i] > 0 or may_split(i, mass, cooldown, flags, heavy_mass) or may_merge(i, calm, cooldown, flags,
+                                                                                              calm_time):
             return True
         for slot in range(held_wall.shape[1]):
             if held_wall[i, slot] > radius[i]:
@@ -415,9 +412,8 @@ def classify(lr, n, grid, seed, rule, columns, colliders, pose, surface, status,
     # (they cluster where something moved, which a split of the index range would not balance)
     for i in prange(n):
         todo[i] = 0
-        if not (
-            may_merge(i, calm, cooldown, flags, rule.calm_time) or may_split(i, mass, cooldown, flags, rule.heavy_mass)
-        ):
+        if not (may_merge(i, calm, cooldown, flags, rule.calm_time) or may_split(i, mass, cooldown, flags,
+                                                                                   rule.heavy_mass)):
             # can neither split nor merge: not examined (its offset is recomputed when it can)
             surface[i] = math.nan
             continue
@@ -469,10 +465,8 @@ def _status(i, lr, offset, rule, columns, colliders, pose):
         speed = math.sqrt(lr.v[i, 0] ** 2 + lr.v[i, 1] ** 2 + lr.v[i, 2] ** 2)
         # hysteresis in depth as well: a merge raises the particle's top by up to a radius
         deep = inside > rule.surface_depth + 2.0 * radius[i]
-        if (
-            (offset < rule.merge_offset or deep)
-            and speed < rule.merge_speed
-            and may_merge(i, lr.calm, lr.cooldown, lr.flags, rule.calm_time)
+        if (offset < rule.merge_offset or deep) and speed < rule.merge_speed and may_merge(
+            i, lr.calm, lr.cooldown, lr.flags, rule.calm_time
         ):
             st = MERGEABLE
     if st != BOUNDARY and colliders.has_bucket:
@@ -689,15 +683,12 @@ def pair_for_merge(lr, n, status, neighbors, max_mass, rel_speed, room, partner,
             dvx = v[i, 0] - v[j, 0]
             dvy = v[i, 1] - v[j, 1]
             dvz = v[i, 2] - v[j, 2]
-            if dvx * dvx + dvy * dvy + dvz * dvz >= rel_speed * rel_speed or not _calm_around(
-                j, x, v, n, nbr, count, rel_speed
-            ):
+            if dvx * dvx + dvy * dvy + dvz * dvz >= rel_speed * rel_speed or not _calm_around(j, x, v, n, nbr,
+                                                                                                count, rel_speed):
                 continue
             d2 = (x[i, 0] - x[j, 0]) ** 2 + (x[i, 1] - x[j, 1]) ** 2 + (x[i, 2] - x[j, 2]) ** 2
-            if (
-                d2 < best_d2
-                and (room == math.inf or _merge_overlap(x, mass, radius, nbr, count, i, j) <= room)
-                and (grade <= 0.0 or _graded(i, j, x, mass, radius, n, nbr, count, grade))
+            if d2 < best_d2 and (room == math.inf or _merge_overlap(x, mass, radius, nbr, count, i, j) <= room) and (
+                grade <= 0.0 or _graded(i, j, x, mass, radius, n, nbr, count, grade)
             ):
                 best_d2 = d2
                 best = j

@@ -52,24 +52,21 @@ def order_slabs(x, n, contacts, max_slabs, slab, start, order, widest):
     lo = math.inf
     hi = -math.inf
     reach = 0.0
+    finite = True
     for i in range(n):
+        finite = finite and math.isfinite(x[i, 0]) and math.isfinite(widest[i])
         lo = min(lo, x[i, 0])
         hi = max(hi, x[i, 0])
         reach = max(reach, widest[i])
-    count = 1  # one slab (swept by one thread) if the positions are not finite: the caller reports them
+    count = 1  # one slab (swept by one thread) if a position is not finite: the caller reports it
     width = 1.0
-    if math.isfinite(lo) and math.isfinite(hi) and math.isfinite(reach):
+    if finite and math.isfinite(hi - lo):
         # strictly wider than every contact: floor((x_i - lo) / width) then differs by at most one
         width = max(reach, (hi - lo) / max_slabs) * (1.0 + 1e-9) + 1e-12
         count = min(int((hi - lo) / width) + 1, max_slabs)
     for i in range(n):
         q = (x[i, 0] - lo) / width if count > 1 else 0.0
-        if q >= count - 1:
-            slab[i] = count - 1
-        elif q >= 1.0:
-            slab[i] = int(q)
-        else:  # also a non-finite position
-            slab[i] = 0
+        slab[i] = count - 1 if q >= count - 1 else int(q)
     counting_sort(slab, n, count, start, order)
     return count
 

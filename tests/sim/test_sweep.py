@@ -33,9 +33,14 @@ def test_gauss_seidel_leaves_less_overlap_than_jacobi_in_twice_the_passes(iterat
     assert 0.0 < worst["gauss_seidel"] < worst["jacobi"], worst
 
 
-def test_slabs_keep_every_contact_within_one_slab_or_two_neighbouring_ones():
-    s = sim.scenes.build("excavator", scale=0.1, hr_per_lr=0, solver="gauss_seidel")
-    s.step(10)
+@pytest.mark.parametrize("adaptive", [False, True])
+def test_slabs_keep_every_contact_within_one_slab_or_two_neighbouring_ones(adaptive):
+    """Also the held contacts of adaptive mode (merged and split particles)."""
+    s = sim.scenes.build("excavator", scale=0.1, hr_per_lr=0, solver="gauss_seidel", adaptive=adaptive)
+    s.step(40 if adaptive else 10)
+    s.substep()  # the lists and slabs of the current particles (a pass may have changed them)
+    if adaptive:
+        assert s.state.held_count[: s.lr.n].sum() > 0
     sv, n = s.solver, s.lr.n
     slab, start, order, count = sv.sweep.slab, sv.sweep.start, sv.sweep.order, sv.sweep.count
     assert 3 <= count <= MAX_SLABS
@@ -87,15 +92,20 @@ def test_gauss_seidel_snapshot_restore_continues_bit_identically():
     np.testing.assert_array_equal(s.lr.x, ref)
 
 
-def test_a_non_finite_state_raises_simulation_error_and_the_simulator_survives():
+@pytest.mark.parametrize("bad", [np.inf, np.nan])
+def test_a_non_finite_state_makes_one_slab_raises_and_the_simulator_goes_on_from_a_snapshot(bad):
     s = sim.Simulator(sim.SimParams(solver="gauss_seidel"), domain_lo=[0, 0, 0], domain_hi=[2, 2, 1], capacity=10)
-    s.add_particles([[1.0, 1.0, 0.5], [1.05, 1.0, 0.5]])
-    s.state.v[0, 0] = np.inf
+    s.add_particles([[0.5 + 0.1 * k, 1.0, 0.5] for k in range(8)])
+    s.step(2)
+    snap = s.snapshot()
+    s.state.x[3, 0] = bad
+    s.invalidate_neighbors()
     with pytest.raises(sim.SimulationError, match="non-finite"):
         s.step(1)
     assert s.solver.sweep.count == 1
-    with pytest.raises(ValueError):
-        s.step(0)
+    s.restore(snap)
+    s.step(2)
+    assert np.all(np.isfinite(s.lr.x)) and s.solver.sweep.count > 1
 
 
 def test_an_unknown_solver_is_refused_by_name():
