@@ -7,6 +7,7 @@ import pytest
 
 import sim
 from sim.lattice import close_packing
+from sim.params import SOLVERS
 from sim.solver import list_capacity
 
 
@@ -203,8 +204,9 @@ def test_non_finite_state_raises_simulation_error_and_object_survives():
         s.step(0)
 
 
-def test_snapshot_restore_continues_bit_identically():
-    s = sim.scenes.build("excavator", scale=0.1)
+@pytest.mark.parametrize("solver", SOLVERS)
+def test_snapshot_restore_continues_bit_identically(solver):
+    s = sim.scenes.build("excavator", scale=0.1, solver=solver)
     s.step(10)
     snap = s.snapshot()
     s.step(10)

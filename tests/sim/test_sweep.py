@@ -81,17 +81,6 @@ def test_gauss_seidel_is_bit_identical_with_one_and_two_threads(adaptive, thread
         np.testing.assert_array_equal(runs[0][key], runs[1][key], err_msg=key)
 
 
-def test_gauss_seidel_snapshot_restore_continues_bit_identically():
-    s = sim.scenes.build("excavator", scale=0.1, solver="gauss_seidel")
-    s.step(10)
-    snap = s.snapshot()
-    s.step(10)
-    ref = s.lr.x.copy()
-    s.restore(snap)
-    s.step(10)
-    np.testing.assert_array_equal(s.lr.x, ref)
-
-
 @pytest.mark.parametrize("bad", [np.inf, np.nan])
 def test_a_non_finite_state_makes_one_slab_raises_and_the_simulator_goes_on_from_a_snapshot(bad):
     s = sim.Simulator(sim.SimParams(solver="gauss_seidel"), domain_lo=[0, 0, 0], domain_hi=[2, 2, 1], capacity=10)
