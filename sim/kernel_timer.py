@@ -16,7 +16,7 @@ from collections.abc import Callable
 from numba.core.registry import CPUDispatcher
 
 #: The modules whose Python code calls the kernels.
-CALLERS = ("sim.simulator", "sim.solver", "sim.neighbors", "sim.upsample", "sim.adaptivity", "sim.bucket")
+CALLERS = ("sim.simulator", "sim.solver", "sim.sweep", "sim.neighbors", "sim.upsample", "sim.adaptivity", "sim.bucket")
 
 
 class KernelTimer:
