@@ -85,7 +85,7 @@ class ExcavationConfig:
     solver: Literal["jacobi", "gauss_seidel"] = "jacobi"
     """How a substep's passes run (``SimParams.solver``): ``jacobi`` (the paper's; the soil's Jacobi
     passes) or ``gauss_seidel`` (in place, slab by slab; the soil's Gauss-Seidel passes, fewer;
-    see docs/performance.md#the-solver-passes for its speed)."""
+    see docs/performance.md#the-environment for its speed)."""
     sleep_speed: float = bounded_float(0.02, 0.0, 1.0)
     """LR particles slower than this after a substep sleep [m/s] (``SimParams.sleep_speed``)."""
     shock_propagation: float = bounded_float(0.0, 0.0, 10.0)
