@@ -25,8 +25,9 @@ _RANGES = (("friction_range", 0.1, 2.0), ("cohesion_range", 0.0, 1e6), ("density
 PRESETS: dict[str, dict] = {
     # small and quick: for training (about 1,000 LR particles, 8 HR grains each)
     "fast": {},
-    # the paper's excavator demo scale: 5,760 LR particles and 115,200 HR grains
-    "paper": {"scale": 1.0, "hr_per_lr": 20},
+    # the paper's excavator demo scale: 5,760 LR particles and 115,200 HR grains, adaptive (merged
+    # interior particles make its deep bed faster while the bucket digs; docs/performance.md)
+    "paper": {"scale": 1.0, "hr_per_lr": 20, "adaptive": True},
 }
 
 
@@ -53,7 +54,7 @@ class ExcavationConfig:
     hr_per_lr: int = bounded_int(8, 1, 64)
     """HR grains per LR particle (the heightmap is built from them)."""
     adaptive: bool = field(default=False)
-    """Run the simulator in adaptive (merge / split) mode."""
+    """Run the simulator in adaptive (merge / split) mode (the ``paper`` preset does)."""
     adaptive_max_mass: float = bounded_float(16.0, 1.0, 64.0)
     """Heaviest merged LR particle, in base masses (``SimParams.adaptive_max_mass``)."""
     grain_update: Literal["frame", "step"] = "frame"

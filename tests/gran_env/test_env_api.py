@@ -143,6 +143,14 @@ def test_bad_actions_raise_and_env_stays_usable(make_env):
     assert np.isfinite(r)
 
 
+def test_presets_set_their_fields_and_given_values_win():
+    """``paper`` is the paper's excavator scale in adaptive mode; a value given beside a preset overrides it."""
+    paper = ExcavationConfig.from_dict(preset="paper")
+    assert (paper.scale, paper.hr_per_lr, paper.adaptive) == (1.0, 20, True)
+    assert not ExcavationConfig.from_dict({"adaptive": False}, preset="paper").adaptive
+    assert ExcavationConfig.from_dict(preset="fast") == ExcavationConfig()
+
+
 def test_config_validation_names_the_problem():
     with pytest.raises(ValueError, match="heightmap_sise"):
         gym.make("GranEnv/Excavate-v0", config={"heightmap_sise": 64})
@@ -154,6 +162,8 @@ def test_config_validation_names_the_problem():
         ExcavationConfig(grain_update="hourly")
     with pytest.raises(ValueError, match="preset"):
         gym.make("GranEnv/Excavate-v0", preset="huge")
+    with pytest.raises(ValueError, match="unknown preset 'huge'; valid presets: fast, paper"):
+        ExcavationConfig.from_dict(preset="huge")
     with pytest.raises(ValueError, match="adaptive_max_mass"):
         ExcavationConfig(adaptive_max_mass=0.5)
 
