@@ -16,6 +16,7 @@ from sim.kernels.pbd import (
     add_bucket_wrench,
     bounding_box,
     contact_weights,
+    copy_rows,
     jacobi_pass,
     mark_frozen,
     max_displacement,
@@ -89,7 +90,7 @@ class Solver:
         width = slots + HELD_SLOTS  # see attach_held
         self.contacts = Contacts(np.zeros((cap, width), dtype=np.int32), np.zeros(cap, dtype=np.int64),
                                  np.zeros((cap, width)), np.zeros((cap, width)), np.zeros((cap, width)),
-                                 np.zeros((cap, width)), np.zeros(cap, dtype=np.uint8),
+                                 np.zeros((cap, width)), np.zeros(cap, dtype=np.uint8), np.zeros(cap, dtype=np.int64),
                                  np.zeros(cap) if p.shock_propagation > 0.0 else state.inv_mass)  # fmt: skip
         self.walls = WallContacts(state.held_wall, np.zeros((cap, 7)), np.zeros((cap, 7)), np.zeros((cap, 3)))
         self.friction = contact_law(p)
@@ -139,17 +140,17 @@ class Solver:
         t_lists = self._refresh_neighbors()
         if self._shock:  # else the contact weights are the inverse masses themselves
             contact_weights(s.x, s.inv_mass, n, self.colliders.lo[2], self._shock, self.contacts.weight)
-        mark_frozen(s.x, s.x_pred, s.flags, n, s.radius, self.contacts, self.colliders, end, self.margin,
-                    self._freeze_bits, self.contacts.frozen)  # fmt: skip
-        self._stabilize_start(start)
+        awake = mark_frozen(s.x, s.x_pred, s.flags, n, s.radius, self.contacts, self.colliders, end, self.margin,
+                            self._freeze_bits, self.contacts.frozen)  # fmt: skip
+        self._stabilize_start(start, awake)
         if bucket is not None:  # where gravity and the velocity take each particle, held velocity aside
             keep = dt / (1.0 + self.params.damping * dt)
             np.multiply(s.v_held[:n], -keep, out=self._x_solve[:n])
             np.add(self._x_solve[:n], s.x_pred[:n], out=self._x_solve[:n])
-        self._solve(end, motion)
+        self._solve(end, motion, awake)
         update_velocities(s.x, s.x_prev, s.x_pred, s.v, s.v_held, s.flags, n, dt,
                           self._rules[FLAG_SETTLE if settle else 0], self._v_start, s.radius, self.walls,
-                          self.colliders, end, self.contacts.frozen)  # fmt: skip
+                          self.colliders, end, self.contacts.awake, awake)  # fmt: skip
         if bucket is not None:
             # the load: over the bucket's floor, from its back to a base radius past its front edge (a
             # particle resting on the edge), up to any height (a heap above the rim rests on the
@@ -161,24 +162,29 @@ class Solver:
             bucket.end_substep()
         return t_lists
 
-    def _solve(self, pose: BucketPose, motion: BucketPose) -> None:
-        """The substep's friction passes on the predicted positions, the bucket at ``pose`` after ``motion``."""
+    def _solve(self, pose: BucketPose, motion: BucketPose, awake: int) -> None:
+        """The substep's friction passes on the predicted positions, the bucket at ``pose`` after ``motion``.
+
+        ``awake``: how many particles are not frozen (the first of ``contacts.awake``).
+        """
         s, p = self.state, self.params
         if self.sweep is not None:
             gauss_seidel_iterations(p.iterations, s.x_pred, s.x_prev, self.sweep.slabs(), s.radius, s.inv_mass,
                                     self.contacts, self.walls, self.colliders, pose, motion, self.friction)  # fmt: skip
         else:
-            solve_iterations(p.iterations, s.x_pred, s.x_prev, s.correction, s.n, s.radius, s.inv_mass,
+            solve_iterations(p.iterations, s.x_pred, s.x_prev, s.correction, s.n, awake, s.radius, s.inv_mass,
                              self.contacts, self.walls, self.colliders, pose, motion, self.friction)  # fmt: skip
 
-    def _stabilize_start(self, pose: BucketPose) -> None:
+    def _stabilize_start(self, pose: BucketPose, awake: int) -> None:
         """Pre-stabilization: contacts evaluated at the start positions move start and predicted ones.
 
-        Overlaps then vanish without turning into velocity.
+        Overlaps then vanish without turning into velocity. ``awake`` as for :meth:`_solve`.
         """
         s = self.state
+        if self.params.stabilization_iterations:  # the frozen rows stay put in both buffers
+            copy_rows(s.x_prev, s.correction, self.contacts.awake, awake, s.n)
         for _ in range(self.params.stabilization_iterations):
-            jacobi_pass(s.x_prev, s.x_prev, s.correction, s.n, s.radius, s.inv_mass, self.contacts, self.walls,
+            jacobi_pass(s.x_prev, s.x_prev, s.correction, awake, s.radius, s.inv_mass, self.contacts, self.walls,
                         self.colliders, pose, self._still, self._stabilize, False, True, s.x_pred)  # fmt: skip
             s.x_prev, s.correction = s.correction, s.x_prev
 

@@ -88,6 +88,10 @@ class Contacts(NamedTuple):
     frozen: np.ndarray
     """1 where a particle sits this substep out at its start position, (>= n,) uint8
     (``sim.kernels.pbd.mark_frozen``)."""
+    awake: np.ndarray
+    """The rows that are not frozen, ascending, then the frozen ones, (>= n,) int64
+    (``sim.kernels.pbd.mark_frozen``, which returns how many are awake): the solve's loops run
+    over the awake rows only, so the threads share the work that is there."""
     weight: np.ndarray
     """Each particle's weight in the split of a contact's correction, (>= n,) [1/kg]: its inverse
     mass scaled by shock propagation (``sim.kernels.pbd.contact_weights``), or without it the

@@ -347,19 +347,21 @@ def _collide_point(i, p, ri, ref, friction, first, walls, col, pose, ball, motio
 
 
 @pnjit()
-def jacobi_pass(src, ref, dst, n, radius, inv_mass, contacts, walls, col, pose, motion, mu, first, stabilize,
+def jacobi_pass(src, ref, dst, m, radius, inv_mass, contacts, walls, col, pose, motion, mu, first, stabilize,
                 shifted):  # fmt: skip
     """One Jacobi iteration: particle contacts (averaged), then colliders (in full), ``src -> dst``.
 
     Gather form: particle ``i`` reads ``src`` of its neighbours and writes only ``dst[i]`` (and
-    its own accumulator rows), so the loop is race-free and thread-count independent. A particle
-    with ``contacts.frozen`` set keeps its position and accumulators.
+    its own accumulator rows), so the loop is race-free and thread-count independent. Only the
+    ``m`` awake rows (the first of ``contacts.awake``, :func:`mark_frozen`) are solved; a frozen
+    particle keeps its position and accumulators, and the caller keeps its ``dst`` row equal to
+    its ``src`` row.
 
     Args:
         src: positions the constraints are evaluated at [m], (>= n, 3).
         ref: start-of-substep positions, friction slips are measured from them [m], (>= n, 3).
         dst: output positions [m], (>= n, 3); must not alias ``src``.
-        n: number of live particles. radius [m], inv_mass [1/kg]: (>= n,).
+        m: number of awake particles. radius [m], inv_mass [1/kg]: (>= n,).
         contacts: a :class:`~sim.kernels.groups.Contacts` (lists and per-slot accumulators).
         walls: a :class:`~sim.kernels.groups.WallContacts`. col: the
             :class:`~sim.kernels.groups.Colliders`.
@@ -372,13 +374,9 @@ def jacobi_pass(src, ref, dst, n, radius, inv_mass, contacts, walls, col, pose, 
     """
     friction = not stabilize
     ball = bucket_sphere(col.bucket_boxes, pose.rot, pose.trans)
-    frozen = contacts.frozen
-    for i in prange(n):
-        if frozen[i]:  # sits the substep out (mark_frozen): no neighbour of it moves
-            dst[i, 0] = src[i, 0]
-            dst[i, 1] = src[i, 1]
-            dst[i, 2] = src[i, 2]
-            continue
+    awake = contacts.awake
+    for k in prange(m):
+        i = awake[k]
         cx, cy, cz = _particle_correction(i, src, ref, inv_mass, contacts, friction, mu, first)
         px, py, pz = _collide_point(i, (src[i, 0] + cx, src[i, 1] + cy, src[i, 2] + cz), radius[i], ref, friction,
                                     first, walls, col, pose, ball, motion, mu)  # fmt: skip
@@ -392,23 +390,33 @@ def jacobi_pass(src, ref, dst, n, radius, inv_mass, contacts, walls, col, pose, 
 
 
 @njit()
-def solve_iterations(iterations, pos, ref, scratch, n, radius, inv_mass, contacts, walls, col, pose, motion, mu):
+def copy_rows(src, dst, rows, lo, hi):
+    """``dst[rows[k]] = src[rows[k]]`` for ``lo <= k < hi``: (>= n, 3) arrays, ``rows`` (>= hi,) int64."""
+    for k in range(lo, hi):
+        i = rows[k]
+        for a in range(3):
+            dst[i, a] = src[i, a]
+
+
+@njit()
+def solve_iterations(iterations, pos, ref, scratch, n, m, radius, inv_mass, contacts, walls, col, pose, motion,
+                     mu):  # fmt: skip
     """``iterations`` friction :func:`jacobi_pass` calls of one substep, ``pos`` -> ``pos`` in place.
 
     The passes alternate between ``pos`` and ``scratch`` (>= n, 3; overwritten), the first one
     resetting the accumulators; one call instead of one per iteration saves the dispatch of the
-    arguments. Arguments as for :func:`jacobi_pass`.
+    arguments. ``n`` live particles, of which the first ``m`` of ``contacts.awake`` are awake;
+    other arguments as for :func:`jacobi_pass`.
     """
+    copy_rows(pos, scratch, contacts.awake, m, n)  # the frozen rows, the same in both buffers
     src = pos
     dst = scratch
     for it in range(iterations):
-        jacobi_pass(src, ref, dst, n, radius, inv_mass, contacts, walls, col, pose, motion, mu, it == 0, False,
+        jacobi_pass(src, ref, dst, m, radius, inv_mass, contacts, walls, col, pose, motion, mu, it == 0, False,
                     scratch)  # fmt: skip
         src, dst = dst, src
     if iterations % 2:  # the result is in scratch
-        for i in range(n):
-            for a in range(3):
-                pos[i, a] = scratch[i, a]
+        copy_rows(scratch, pos, contacts.awake, 0, m)
 
 
 @njit()
@@ -534,7 +542,7 @@ def _rest_bits(flags, rule, sleeping, change):
 
 
 @pnjit()
-def update_velocities(x, x_prev, x_pred, v, v_held, flags, n, dt, rule, v_start, radius, walls, col, pose, frozen):
+def update_velocities(x, x_prev, x_pred, v, v_held, flags, n, dt, rule, v_start, radius, walls, col, pose, rows, m):
     """Project out of the colliders, then ``v = (x_pred - x_prev) / dt`` (clamped) and ``x = x_pred``.
 
     The projection (:func:`project_colliders`, fused here) keeps every particle out of the colliders.
@@ -558,18 +566,19 @@ def update_velocities(x, x_prev, x_pred, v, v_held, flags, n, dt, rule, v_start,
             into kinetic energy (the paper's energy-neutral step).
         radius, walls, col, pose: the colliders at the end of the substep (see
             :func:`project_colliders`).
-        frozen: (>= n,) uint8: a frozen particle (:func:`mark_frozen`) keeps x, v_held, flags; v = 0.
+        rows, m: the rows of ``n`` live particles of which the first ``m`` are awake (``contacts.awake`` and
+            the count :func:`mark_frozen` returns): a frozen particle keeps x, v_held, flags; v = 0.
 
     Flags: a sleeping particle gets ``rule.asleep``, and ``rule.resting`` too when its held
     velocity changes by at most ``rule.rest_tolerance`` (see :func:`_rest_bits`).
     """
     inv_dt = 1.0 / dt
     ball = bucket_sphere(col.bucket_boxes, pose.rot, pose.trans)
-    for i in prange(n):
-        if frozen[i]:
-            for a in range(3):
-                v[i, a] = 0.0
-            continue
+    for k in range(m, n):
+        for a in range(3):
+            v[rows[k], a] = 0.0
+    for k in prange(m):
+        i = rows[k]
         px, py, pz = _kept_out(i, x_pred[i, 0], x_pred[i, 1], x_pred[i, 2], radius[i], walls, col, pose, ball)
         x_pred[i, 0] = px
         x_pred[i, 1] = py
@@ -673,6 +682,9 @@ def mark_frozen(x, x_pred, flags, n, radius, contacts, col, pose, reach, bits, f
     among particles that do not move), so the solve leaves it out: ``frozen[i]`` = 1 and its
     predicted position is its position ``x`` [m]; a partner that is not frozen still sees it
     there. Gather form: row ``i`` reads the partners' flags and writes only its own entries.
+
+    Then lists the rows in ``contacts.awake``: the awake ones ascending, then the frozen ones.
+    Returns how many are awake.
     """
     resting, asleep, unsettled = bits
     ball = bucket_sphere(col.bucket_boxes, pose.rot, pose.trans)
@@ -694,6 +706,18 @@ def mark_frozen(x, x_pred, flags, n, radius, contacts, col, pose, reach, bits, f
         if still:
             for k in range(3):
                 x_pred[i, k] = x[i, k]
+    awake = contacts.awake
+    m = 0
+    for i in range(n):
+        if frozen[i] == 0:
+            awake[m] = i
+            m += 1
+    k = m
+    for i in range(n):
+        if frozen[i]:
+            awake[k] = i
+            k += 1
+    return m
 
 
 @pnjit()
