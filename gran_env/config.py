@@ -83,10 +83,10 @@ class ExcavationConfig:
     """Simulator frame [s]; ``control_dt`` is rounded to whole frames."""
     substeps: int = bounded_int(4, 1, 16)
     """PBD substeps per frame."""
-    solver: Literal["jacobi", "gauss_seidel"] = "jacobi"
-    """How a substep's passes run (``SimParams.solver``): ``jacobi`` (the paper's; the soil's Jacobi
-    passes) or ``gauss_seidel`` (in place, slab by slab; the soil's Gauss-Seidel passes, fewer;
-    see docs/performance.md#the-environment for its speed)."""
+    solver: Literal["jacobi", "gauss_seidel"] = "gauss_seidel"
+    """How a substep's passes run (``SimParams.solver``): ``gauss_seidel`` (in place, slab by slab;
+    the soil's Gauss-Seidel passes) or ``jacobi`` (the paper's; the soil's Jacobi passes, more;
+    see docs/performance.md#the-environment for their speeds)."""
     sleep_speed: float = bounded_float(0.02, 0.0, 1.0)
     """LR particles slower than this after a substep sleep [m/s] (``SimParams.sleep_speed``)."""
     shock_propagation: float = bounded_float(0.0, 0.0, 10.0)

@@ -80,7 +80,8 @@ def build_site(layout: Layout, params: sim.SimParams, rng: np.random.Generator, 
     The bed is a hexagonal close packing cut at the surface; it holds exactly ``n_particles``
     LR particles (the lattice sites deepest below the surface), settled under gravity
     (:meth:`sim.Simulator.settle`, before the grains exist, so it costs only LR frames) so that an
-    episode starts from a bed at rest; ``settle=False`` leaves the packing as built (it then
+    episode starts from a bed at rest, its sleeping particles still asleep (``wake=False``: the bed
+    does not move until the bucket disturbs it); ``settle=False`` leaves the packing as built (it then
     compresses in its first frames). The bucket starts level above the bed at x = ``start_x``;
     ``rng`` becomes the simulator's generator (the ``hr_per_lr`` HR grains per LR particle are
     drawn from it, inside the settled spheres; 0: no grains).
@@ -99,7 +100,7 @@ def build_site(layout: Layout, params: sim.SimParams, rng: np.random.Generator, 
     s.rng = rng
     s.add_particles(x)
     if settle:
-        s.settle()
+        s.settle(wake=False)
     if hr_per_lr > 0:
         s.enable_hr(hr_per_lr)
     return s

@@ -124,13 +124,17 @@ class Simulator:
         if self.adaptivity is not None:
             self.adaptivity.invalidate()
 
-    def settle(self, max_frames: int = 300, speed: float | None = None, hold: float = 0.25) -> int:
+    def settle(self, max_frames: int = 300, speed: float | None = None, hold: float = 0.25, wake: bool = True) -> int:
         """Let the particles come to rest before the run: the scene's preparation, not part of it.
 
         Runs frames with the controller, the bucket and the adaptivity off until every LR particle
         has been slower than ``speed`` [m/s] (default ``params.sleep_speed``) for ``hold`` [s] (a
         ringing bed passes through rest at every turn), or ``max_frames`` have run; then zeroes
-        the velocities and resets the clock to 0. The particles have been at rest for that final
+        the velocities and resets the clock to 0. With ``wake`` every particle also drops the
+        velocity it held back asleep and must find its rest again (the bed sags a little as it
+        does, about 0.02 base radii); ``wake=False`` keeps the sleeping particles asleep with their
+        held velocities (``update_velocities``), so a bed at rest stays at rest until something
+        disturbs it. The particles have been at rest for that final
         stretch: it counts as calm time (``ParticleState.calm``) if ``speed`` is below
         ``params.adaptive_merge_speed``, so a resting bed can merge from the first pass on. A
         lattice built touching is not yet in equilibrium under gravity: the solver compresses it
@@ -140,8 +144,8 @@ class Simulator:
             the number of frames run.
 
         Raises:
-            ValueError: ``max_frames`` is not a positive int, ``speed`` is not positive or ``hold``
-                is negative.
+            ValueError: ``max_frames`` is not a positive int, ``speed`` is not positive, ``hold``
+                is negative or ``wake`` is not a bool.
         """
         if isinstance(max_frames, bool) or not isinstance(max_frames, (int, np.integer)) or max_frames < 1:
             raise ValueError(f"max_frames must be a positive int, got {max_frames!r}")
@@ -151,6 +155,8 @@ class Simulator:
                 raise ValueError(f"{name} must be a finite number, got {value!r}")
             if value < 0 or (value == 0 and least == "positive"):
                 raise ValueError(f"{name} must be {least}, got {value!r}")
+        if not isinstance(wake, (bool, np.bool_)):
+            raise ValueError(f"wake must be a bool, got {wake!r}")
         controller, adaptivity, every_frame = self.controller, self.adaptivity, self.grains_every_frame
         b = self.bucket
         motion = (b.velocity.copy(), b.pitch_rate) if b is not None else None
@@ -172,8 +178,9 @@ class Simulator:
             if b is not None:
                 b.set_velocity(*motion)
         s.v[: s.n] = 0.0
-        s.v_held[: s.n] = 0.0
-        s.flags[: s.n] &= ~(FLAG_RESTING | FLAG_ASLEEP)  # the held velocities changed: each must find its rest again
+        if wake:
+            s.v_held[: s.n] = 0.0
+            s.flags[: s.n] &= ~(FLAG_RESTING | FLAG_ASLEEP)  # held velocities gone: each must find its rest again
         s.calm[: s.n] = resting * self.params.frame_dt if speed <= self.params.adaptive_merge_speed else 0.0
         self.time = 0.0
         self.frame = 0

@@ -43,7 +43,7 @@ def test_env_bench_kernels_times_each_kernel_per_step(capsys):
     assert bench.main(["--steps", "4", *SMALL, "--kernels"]) == 0
     result = json.loads(capsys.readouterr().out)
     kernels = result["kernel_ms_per_step"]
-    assert {"solve_iterations", "update_velocities", "advect", "heightmap"} <= set(kernels)
+    assert {"gauss_seidel_iterations", "update_velocities", "advect", "heightmap"} <= set(kernels)
     assert all(ms >= 0.0 for ms in kernels.values())
     assert sum(kernels.values()) <= 1e3 / result["steps_per_second"]  # the kernels' share of a step
 

@@ -52,8 +52,9 @@ def test_the_default_soil_is_todays_dry_sand_and_ranges_can_be_overridden():
 
 @pytest.mark.parametrize(("soil", "gauss_seidel", "jacobi"),
                          [("dry_sand", 4, 6), ("gravel", 4, 6), ("moist_sand", 8, 18), ("clay", 8, 18)])  # fmt: skip
-def test_the_env_solves_with_jacobi_passes_by_default_and_each_soil_sets_both_counts(soil, gauss_seidel, jacobi):
-    assert ExcavationConfig().solver == "jacobi"
+def test_the_env_solves_with_gauss_seidel_passes_by_default_and_each_soil_sets_both_counts(soil, gauss_seidel,
+                                                                                          jacobi):  # fmt: skip
+    assert ExcavationConfig().solver == "gauss_seidel"
     for solver, passes in (("gauss_seidel", gauss_seidel), ("jacobi", jacobi)):
         p = ExcavationConfig(soil=soil, solver=solver).sim_params(0.7, 1650.0)
         assert (p.solver, p.iterations) == (solver, passes)
