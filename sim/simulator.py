@@ -131,8 +131,8 @@ class Simulator:
         has been slower than ``speed`` [m/s] (default ``params.sleep_speed``) for ``hold`` [s] (a
         ringing bed passes through rest at every turn), or ``max_frames`` have run; then zeroes
         the velocities and resets the clock to 0. With ``wake`` every particle also drops the
-        velocity it held back asleep and must find its rest again (the bed sags a little as it
-        does, about 0.02 base radii); ``wake=False`` keeps the sleeping particles asleep with their
+        velocity it held back asleep and must find its rest again (a bed may sag a little as it
+        does); ``wake=False`` keeps the sleeping particles asleep with their
         held velocities (``update_velocities``), so a bed at rest stays at rest until something
         disturbs it. The particles have been at rest for that final
         stretch: it counts as calm time (``ParticleState.calm``) if ``speed`` is below

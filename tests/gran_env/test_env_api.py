@@ -435,10 +435,10 @@ def test_solver_fields_of_the_config_reach_the_simulator(make_env):
 
 
 def test_an_episode_starts_from_a_bed_at_rest(make_env):
-    """The reset bed is settled: with the bucket held above it, 0.3 s lower it by < 0.5 mm on average.
+    """The reset bed is settled and asleep: with the bucket held above it, 0.3 s later nothing has moved.
 
     (A close packing left unsettled drops by 2.4-2.7 mm on average in its first 0.3 s and its
-    surface by 0.55 base radii RMS.) The solver
+    surface by 0.55 base radii RMS; a settled one woken at the reset sags by 0.3-0.55 mm.) The solver
     reorders the particles, so the measures do not depend on their order.
     """
     env = make_env()
@@ -451,7 +451,8 @@ def test_an_episode_starts_from_a_bed_at_rest(make_env):
             env.step(np.zeros(env.action_space.shape, dtype=np.float32))
         drop = z0 - s.lr.x[:, 2].mean()
         change = np.sqrt(np.mean((env.unwrapped.site_heights() - heights0) ** 2))
-        assert abs(drop) < 0.02 * s.params.radius and change < 0.1 * s.params.radius, (drop, change)
+        assert drop == 0.0 and change == 0.0, (drop, change)
+        assert np.all(s.lr.v == 0.0)
 
 
 def test_state_of_another_configuration_raises_and_env_survives(make_env):

@@ -9,6 +9,7 @@ import sim
 from sim.lattice import close_packing
 from sim.params import SOLVERS
 from sim.solver import list_capacity
+from sim.state import FLAG_ASLEEP
 
 
 def _box_sim(capacity=200, **kw):
@@ -106,8 +107,35 @@ def test_settle_brings_a_touching_lattice_to_rest_and_resets_the_clock():
     assert np.abs(s.lr.x[:, 2] - z).max() < 0.01 * r
 
 
+@pytest.mark.parametrize("solver", SOLVERS)
+def test_a_bed_settled_without_waking_stays_where_it_rests_and_a_woken_one_sags(solver):
+    """``settle(wake=False)`` keeps the sleeping particles asleep: 0.3 s later not one has moved.
+
+    Woken (the default), every particle drops the velocity it held back and wakes.
+    """
+    beds = {}
+    for wake in (False, True):
+        s = sim.Simulator(sim.SimParams(solver=solver), domain_lo=[0, 0, 0], domain_hi=[0.3, 0.3, 0.6], capacity=1000)
+        s.add_particles(close_packing([0.0, 0.0, 0.0], [0.3, 0.3, 0.2], s.params.radius))
+        s.settle(wake=wake)
+        n = s.lr.n
+        assert np.abs(s.lr.v).max() == 0.0 and s.frame == 0
+        asleep = s.state.flags[:n] & FLAG_ASLEEP != 0
+        if wake:
+            assert not asleep.any() and np.abs(s.state.v_held[:n]).max() == 0.0
+        else:
+            assert asleep.all() and np.abs(s.state.v_held[:n]).max() > 0.0  # the contacts balance it
+        beds[wake] = (s, s.lr.x.copy())
+    for s, _ in beds.values():
+        s.step(18)
+    kept, x_kept = beds[False]
+    np.testing.assert_array_equal(kept.lr.x, x_kept)
+    assert np.abs(kept.lr.v).max() == 0.0
+
+
 @pytest.mark.parametrize("kw", [{"max_frames": 0}, {"max_frames": 2.5}, {"speed": 0.0}, {"speed": -1.0},
-                                {"speed": math.nan}, {"hold": -0.1}, {"hold": math.inf}, {"hold": "1"}])
+                                {"speed": math.nan}, {"hold": -0.1}, {"hold": math.inf}, {"hold": "1"},
+                                {"wake": 1}, {"wake": "no"}])
 def test_settle_rejects_bad_arguments_and_keeps_the_simulator_usable(kw):
     s = _box_sim()
     s.add_particles([[1.0, 1.0, 0.3]])
