@@ -140,7 +140,7 @@ class Solver:
         t_lists = self._refresh_neighbors()
         if self._shock:  # else the contact weights are the inverse masses themselves
             contact_weights(s.x, s.inv_mass, n, self.colliders.lo[2], self._shock, self.contacts.weight)
-        awake = mark_frozen(s.x, s.x_pred, s.flags, n, s.radius, self.contacts, self.colliders, end, self.margin,
+        awake = mark_frozen(s.x, s.x_pred, s.v, s.flags, n, s.radius, self.contacts, self.colliders, end, self.margin,
                             self._freeze_bits, self.contacts.frozen)  # fmt: skip
         self._stabilize_start(start, awake)
         if bucket is not None:  # where gravity and the velocity take each particle, held velocity aside
@@ -148,9 +148,9 @@ class Solver:
             np.multiply(s.v_held[:n], -keep, out=self._x_solve[:n])
             np.add(self._x_solve[:n], s.x_pred[:n], out=self._x_solve[:n])
         self._solve(end, motion, awake)
-        update_velocities(s.x, s.x_prev, s.x_pred, s.v, s.v_held, s.flags, n, dt,
+        update_velocities(s.x, s.x_prev, s.x_pred, s.v, s.v_held, s.flags, awake, dt,
                           self._rules[FLAG_SETTLE if settle else 0], self._v_start, s.radius, self.walls,
-                          self.colliders, end, self.contacts.awake, awake)  # fmt: skip
+                          self.colliders, end, self.contacts.awake)  # fmt: skip
         if bucket is not None:
             # the load: over the bucket's floor, from its back to a base radius past its front edge (a
             # particle resting on the edge), up to any height (a heap above the rim rests on the

@@ -4,6 +4,7 @@ import importlib.util
 import json
 import os
 import pathlib
+import secrets
 import shutil
 import signal
 import socket
@@ -52,15 +53,19 @@ def _free_port() -> int:
 
 @pytest.fixture
 def ray_cluster():
-    """A one-node Ray cluster on loopback (2 CPUs, no dashboard); yields its address.
+    """A one-node Ray cluster on loopback (2 CPUs, no dashboard); yields what a driver's environment needs.
 
-    ``ray start --block`` runs in its own process group; the fixture ends that group, which
-    takes the cluster's processes down with it, so no other Ray on the machine is touched.
+    That is its address (``RAY_ADDRESS``) and the cluster's own authentication token
+    (``RAY_AUTH_TOKEN``): Ray 2.61's ``ray start --head`` refuses to start with token
+    authentication on and no token. ``ray start --block`` runs in its own process group; the
+    fixture ends that group, which takes the cluster's processes down with it, so no other Ray on
+    the machine is touched.
     """
     # a short path: Ray's socket paths under the temp dir must stay within the OS limit
     temp_dir = tempfile.mkdtemp(prefix="ray", dir="/tmp")
     port = _free_port()
-    env = {**os.environ, "RAY_USAGE_STATS_ENABLED": "0"}
+    token = secrets.token_hex(32)
+    env = {**os.environ, "RAY_USAGE_STATS_ENABLED": "0", "RAY_AUTH_TOKEN": token}
     log = open(os.path.join(temp_dir, "ray_start.log"), "w+")
     cmd = [sys.executable, "-m", "ray.scripts.scripts", "start", "--head", "--block", f"--port={port}",
            "--node-ip-address=127.0.0.1", f"--temp-dir={temp_dir}", "--num-cpus=2", "--include-dashboard=false",
@@ -72,7 +77,7 @@ def ray_cluster():
             assert proc.poll() is None, pathlib.Path(log.name).read_text()
             assert time.monotonic() < deadline, "ray start did not come up in time"
             time.sleep(0.5)
-        yield f"127.0.0.1:{port}"
+        yield {"RAY_ADDRESS": f"127.0.0.1:{port}", "RAY_AUTH_TOKEN": token}
     finally:
         _stop(proc)
         log.close()
@@ -100,7 +105,7 @@ def test_one_ppo_iteration_on_a_cluster_steps_both_env_runners_and_saves_a_check
     args = ["--address", "auto", "--num-env-runners", "2", "--envs-per-runner", "1", "--iterations", "1",
             "--train-batch", "32", "--minibatch", "16", "--epochs", "1", "--set", "scale=0.05",
             "--set", "hr_per_lr=2", "--set", "heightmap_size=36", "--out", str(out)]  # fmt: skip
-    env = {**os.environ, "RAY_ADDRESS": ray_cluster, "RAY_USAGE_STATS_ENABLED": "0"}
+    env = {**os.environ, **ray_cluster, "RAY_USAGE_STATS_ENABLED": "0"}
     res = subprocess.run([sys.executable, str(SCRIPT), *args], capture_output=True, text=True, env=env, timeout=600)
     assert res.returncode == 0, res.stdout[-3000:] + res.stderr[-3000:]
     summary = json.loads((out / "summary.json").read_text())

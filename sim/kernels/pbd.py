@@ -542,7 +542,7 @@ def _rest_bits(flags, rule, sleeping, change):
 
 
 @pnjit()
-def update_velocities(x, x_prev, x_pred, v, v_held, flags, n, dt, rule, v_start, radius, walls, col, pose, rows, m):
+def update_velocities(x, x_prev, x_pred, v, v_held, flags, m, dt, rule, v_start, radius, walls, col, pose, rows):
     """Project out of the colliders, then ``v = (x_pred - x_prev) / dt`` (clamped) and ``x = x_pred``.
 
     The projection (:func:`project_colliders`, fused here) keeps every particle out of the colliders.
@@ -558,7 +558,7 @@ def update_velocities(x, x_prev, x_pred, v, v_held, flags, n, dt, rule, v_start,
         x_prev, x_pred: start and end positions of the substep [m], (>= n, 3).
         v, v_held: outputs [m/s], (>= n, 3).
         flags: particle flags (>= n,); a particle whose position changes gets ``rule.moved``.
-        n: live particles. dt: substep [s]. rule: a :class:`VelocityRule`.
+        m: awake particles (see ``rows``). dt: substep [s]. rule: a :class:`VelocityRule`.
         v_start: velocities at the start of the substep [m/s], (>= n, 3): a particle flagged
             ``rule.settle`` (set by an adaptivity pass around the particles it changed, for one
             frame) that would end the substep faster than that moves to ``x_pred`` but keeps
@@ -566,17 +566,15 @@ def update_velocities(x, x_prev, x_pred, v, v_held, flags, n, dt, rule, v_start,
             into kinetic energy (the paper's energy-neutral step).
         radius, walls, col, pose: the colliders at the end of the substep (see
             :func:`project_colliders`).
-        rows, m: the rows of ``n`` live particles of which the first ``m`` are awake (``contacts.awake`` and
-            the count :func:`mark_frozen` returns): a frozen particle keeps x, v_held, flags; v = 0.
+        rows: the rows to update, the first ``m`` of them (``contacts.awake`` and the count
+            :func:`mark_frozen` returns); a frozen particle keeps x, v_held, flags (and the v = 0
+            that :func:`mark_frozen` gave it).
 
     Flags: a sleeping particle gets ``rule.asleep``, and ``rule.resting`` too when its held
     velocity changes by at most ``rule.rest_tolerance`` (see :func:`_rest_bits`).
     """
     inv_dt = 1.0 / dt
     ball = bucket_sphere(col.bucket_boxes, pose.rot, pose.trans)
-    for k in range(m, n):
-        for a in range(3):
-            v[rows[k], a] = 0.0
     for k in prange(m):
         i = rows[k]
         px, py, pz = _kept_out(i, x_pred[i, 0], x_pred[i, 1], x_pred[i, 2], radius[i], walls, col, pose, ball)
@@ -672,7 +670,7 @@ def add_bucket_wrench(x, x_solve, mass, push, frozen, n, dt, pose, load, out):
 
 
 @pnjit()
-def mark_frozen(x, x_pred, flags, n, radius, contacts, col, pose, reach, bits, frozen):
+def mark_frozen(x, x_pred, v, flags, n, radius, contacts, col, pose, reach, bits, frozen):
     """Freeze, for one substep, each resting particle whose contact partners all slept.
 
     ``bits`` = (resting, asleep, unsettled) flag bits: a particle is frozen when it carries
@@ -681,7 +679,8 @@ def mark_frozen(x, x_pred, flags, n, radius, contacts, col, pose, reach, bits, f
     holding the bucket at ``pose`` (``col``). Its substep would end where it starts (it sleeps
     among particles that do not move), so the solve leaves it out: ``frozen[i]`` = 1 and its
     predicted position is its position ``x`` [m]; a partner that is not frozen still sees it
-    there. Gather form: row ``i`` reads the partners' flags and writes only its own entries.
+    there, and its velocity ``v`` [m/s] is 0 (predicted, it would hold gravity's pull). Gather
+    form: row ``i`` reads the partners' flags and writes only its own entries.
 
     Then lists the rows in ``contacts.awake``: the awake ones ascending, then the frozen ones.
     Returns how many are awake.
@@ -706,6 +705,7 @@ def mark_frozen(x, x_pred, flags, n, radius, contacts, col, pose, reach, bits, f
         if still:
             for k in range(3):
                 x_pred[i, k] = x[i, k]
+                v[i, k] = 0.0
     awake = contacts.awake
     m = 0
     for i in range(n):

@@ -438,7 +438,7 @@ def test_an_episode_starts_from_a_bed_at_rest(make_env):
     """The reset bed is settled and asleep: with the bucket held above it, 0.3 s later nothing has moved.
 
     (A close packing left unsettled drops by 2.4-2.7 mm on average in its first 0.3 s and its
-    surface by 0.55 base radii RMS; a settled one woken at the reset sags by 0.3-0.55 mm.) The solver
+    surface by 0.55 base radii RMS; a settled one woken at the reset sags by 0.2-0.55 mm.) The solver
     reorders the particles, so the measures do not depend on their order.
     """
     env = make_env()
