@@ -439,17 +439,17 @@ def test_an_episode_starts_from_a_bed_at_rest(make_env):
 
     (A close packing left unsettled drops by 2.4-2.7 mm on average in its first 0.3 s and its
     surface by 0.55 base radii RMS; a settled one woken at the reset sags by 0.2-0.55 mm.) The solver
-    reorders the particles, so the measures do not depend on their order.
+    may reorder the particles, so the heights are compared sorted.
     """
     env = make_env()
     for seed in (0, 1):
         env.reset(seed=seed)
         s = env.unwrapped.sim
-        z0, heights0 = s.lr.x[:, 2].mean(), env.unwrapped.site_heights()
+        z0, heights0 = np.sort(s.lr.x[:, 2]), env.unwrapped.site_heights()
         assert np.all(s.lr.v == 0.0)
         for _ in range(3):
             env.step(np.zeros(env.action_space.shape, dtype=np.float32))
-        drop = z0 - s.lr.x[:, 2].mean()
+        drop = np.abs(z0 - np.sort(s.lr.x[:, 2])).max()
         change = np.sqrt(np.mean((env.unwrapped.site_heights() - heights0) ** 2))
         assert drop == 0.0 and change == 0.0, (drop, change)
         assert np.all(s.lr.v == 0.0)

@@ -108,7 +108,7 @@ def test_settle_brings_a_touching_lattice_to_rest_and_resets_the_clock():
 
 
 @pytest.mark.parametrize("solver", SOLVERS)
-def test_a_bed_settled_without_waking_stays_where_it_rests_and_a_woken_one_sags(solver):
+def test_a_bed_settled_without_waking_stays_where_it_rests_and_a_woken_one_wakes(solver):
     """``settle(wake=False)`` keeps the sleeping particles asleep: 0.3 s later not one has moved.
 
     Woken (the default), every particle drops the velocity it held back and wakes.
