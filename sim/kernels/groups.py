@@ -89,7 +89,7 @@ class Contacts(NamedTuple):
     """1 where a particle sits this substep out at its start position, (>= n,) uint8
     (``sim.kernels.pbd.mark_frozen``)."""
     awake: np.ndarray
-    """The rows that are not frozen, ascending, then the frozen ones, (>= n,) int64
+    """The rows that are not frozen, ascending, then the frozen ones (descending), (>= n,) int64
     (``sim.kernels.pbd.mark_frozen``, which returns how many are awake): the solve's loops run
     over the awake rows only, so the threads share the work that is there."""
     weight: np.ndarray

@@ -682,7 +682,8 @@ def mark_frozen(x, x_pred, v, flags, n, radius, contacts, col, pose, reach, bits
     there, and its velocity ``v`` [m/s] is 0 (predicted, it would hold gravity's pull). Gather
     form: row ``i`` reads the partners' flags and writes only its own entries.
 
-    Then lists the rows in ``contacts.awake``: the awake ones ascending, then the frozen ones.
+    Then lists the rows in ``contacts.awake``: the awake ones ascending, then the frozen ones
+    (descending).
     Returns how many are awake.
     """
     resting, asleep, unsettled = bits
@@ -708,15 +709,14 @@ def mark_frozen(x, x_pred, v, flags, n, radius, contacts, col, pose, reach, bits
                 v[i, k] = 0.0
     awake = contacts.awake
     m = 0
-    for i in range(n):
-        if frozen[i] == 0:
-            awake[m] = i
-            m += 1
-    k = m
+    k = n
     for i in range(n):
         if frozen[i]:
+            k -= 1
             awake[k] = i
-            k += 1
+        else:
+            awake[m] = i
+            m += 1
     return m
 
 
